@@ -1,0 +1,54 @@
+//! `sama`: the command-line program (DESIGN.md §4).
+//!
+//! Every command that reports numbers takes `--json` and then prints one JSON document on
+//! stdout; human text goes to stderr. Errors on user input print one line on stderr naming the
+//! file, the field and the rule, and exit with code 2.
+
+mod commands;
+mod controllers;
+mod output;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Robust, adaptive neural multirotor control learned from a Robust Tube MPC expert.
+#[derive(Parser, Debug)]
+#[command(name = "sama", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Fly one episode and report APE; optionally log every 2 ms step as CSV.
+    Simulate(commands::SimulateArgs),
+    /// Print the hover model, LQR design and allocation for a parameter vector.
+    Inspect(commands::InspectArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // Help and version are not errors; usage errors exit 2 as clap does.
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let result = match cli.command {
+        Command::Simulate(args) => commands::simulate(&args),
+        Command::Inspect(args) => commands::inspect(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the chain of causes joined.
+            let msg = format!("{e:#}").replace('\n', " ");
+            eprintln!("error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,226 @@
+//! `sama simulate`: JSON summary, CSV log, replay of the logged thrusts, determinism, and the
+//! LQR closed loop on the built-in trajectories and scenarios.
+
+mod common;
+
+use common::{fnv1a, json, sama, scratch};
+use sama_sim::episode::state_from_columns;
+use sama_sim::{rk4_step, EnvParams, RotorThrusts, Vehicle, Wrench, DT_S};
+
+#[test]
+fn lqr_tracks_the_heart_with_the_json_fields_of_the_design() {
+    let out = sama(&[
+        "simulate",
+        "--controller",
+        "lqr",
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "nominal",
+        "--json",
+    ]);
+    let j = json(&out);
+    for field in [
+        "controller",
+        "trajectory",
+        "scenario",
+        "seed",
+        "ape_m",
+        "max_error_m",
+        "violations",
+        "solver_failures",
+        "steps",
+        "wall_s",
+    ] {
+        assert!(j.get(field).is_some(), "missing {field}: {j}");
+    }
+    assert_eq!(j["status"], "completed");
+    assert_eq!(j["steps"], 5000);
+    let ape = j["ape_m"].as_f64().unwrap();
+    assert!(ape > 0.0 && ape < 0.1, "APE {ape}");
+    assert_eq!(j["violations"], 0);
+}
+
+#[test]
+fn eight_does_not_diverge_and_wind_shows_a_steady_offset() {
+    let nominal = json(&sama(&[
+        "simulate",
+        "--trajectory",
+        "eight",
+        "--scenario",
+        "nominal",
+        "--json",
+    ]));
+    assert_eq!(nominal["status"], "completed");
+    let calm = json(&sama(&[
+        "simulate",
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "nominal",
+        "--json",
+    ]));
+    let windy = json(&sama(&[
+        "simulate",
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "wind",
+        "--json",
+    ]));
+    assert_eq!(windy["status"], "completed");
+    let (a, b) = (
+        calm["ape_m"].as_f64().unwrap(),
+        windy["ape_m"].as_f64().unwrap(),
+    );
+    assert!(b > 2.0 * a, "wind APE {b} vs calm {a}");
+}
+
+fn read_log(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let rows = r
+        .records()
+        .map(|rec| {
+            rec.unwrap()
+                .iter()
+                .map(|s| s.parse::<f64>().unwrap())
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn replaying_the_logged_thrusts_reproduces_the_next_logged_states() {
+    let dir = scratch("replay");
+    let csv = dir.join("wind.csv");
+    let out = sama(&[
+        "simulate",
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "wind",
+        "--seed",
+        "3",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (header, rows) = read_log(&csv);
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("column {name}"))
+    };
+    let expected_start = [
+        "t", "px", "py", "pz", "vx", "vy", "vz", "roll", "pitch", "yaw", "wx", "wy", "wz", "qw",
+        "qx", "qy", "qz", "ref_px", "ref_py", "ref_pz", "ref_vx", "ref_vy", "ref_vz", "f1", "f2",
+        "f3", "f4", "f5", "f6",
+    ];
+    assert_eq!(&header[..expected_start.len()], &expected_start);
+    assert_eq!(&header[29..42], &EnvParams::NAMES);
+    assert_eq!(rows.len(), 5000);
+    let vehicle = Vehicle::hexacopter();
+    let state = |r: &Vec<f64>| {
+        let g = |n: &str| r[col(n)];
+        state_from_columns(
+            [g("px"), g("py"), g("pz")],
+            [g("vx"), g("vy"), g("vz")],
+            [g("qw"), g("qx"), g("qy"), g("qz")],
+            [g("wx"), g("wy"), g("wz")],
+        )
+    };
+    let f1 = col("f1");
+    let e0 = col("mass");
+    let mut worst = 0.0f64;
+    for k in 0..rows.len() - 1 {
+        let r = &rows[k];
+        let f = RotorThrusts::from_slice(&r[f1..f1 + 6]).unwrap();
+        let e = EnvParams::from_array(std::array::from_fn(|i| r[e0 + i]));
+        let (thrust_n, torque_body) = vehicle.wrench(&f, e.arm);
+        let next = rk4_step(
+            &state(r),
+            &Wrench {
+                thrust_n,
+                torque_body,
+            },
+            &e,
+            DT_S,
+        );
+        let logged = state(&rows[k + 1]);
+        let d = (next.position_world - logged.position_world).norm()
+            + (next.velocity_world - logged.velocity_world).norm()
+            + (next.attitude - logged.attitude).norm()
+            + (next.rate_body - logged.rate_body).norm();
+        worst = worst.max(d);
+    }
+    // The CSV holds shortest round-trip decimals, so the replay is exact.
+    assert_eq!(worst, 0.0, "largest replay difference {worst:e}");
+    // The wind acts in the logged e exactly where p_x <= 0.
+    for r in &rows {
+        if r[col("px")] <= 0.0 {
+            assert_eq!(r[col("fext_y")], 6.0);
+        }
+    }
+}
+
+/// FNV-1a of the CSV of `sama simulate --trajectory heart --scenario train --seed 7`. A change
+/// here means the simulator, the parameter process, the trajectory or the LQR changed
+/// behaviour: check that it was meant, then update the digest.
+const GOLDEN_TRAIN_SEED7: u64 = 0x028328732d8ee0f1;
+
+#[test]
+fn same_seed_gives_a_byte_identical_csv_with_a_golden_digest() {
+    let dir = scratch("determinism");
+    let run = |name: &str, seed: &str| {
+        let path = dir.join(name);
+        let out = sama(&[
+            "simulate",
+            "--trajectory",
+            "heart",
+            "--scenario",
+            "train",
+            "--seed",
+            seed,
+            "--out",
+            path.to_str().unwrap(),
+        ]);
+        assert!(out.status.success());
+        std::fs::read(path).unwrap()
+    };
+    let a = run("a.csv", "7");
+    let b = run("b.csv", "7");
+    let c = run("c.csv", "8");
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    assert_eq!(fnv1a(&a), GOLDEN_TRAIN_SEED7, "digest {:#018x}", fnv1a(&a));
+}
+
+#[test]
+fn a_user_csv_trajectory_and_a_quadrotor_fly() {
+    let dir = scratch("user_traj");
+    let path = dir.join("line.csv");
+    std::fs::write(
+        &path,
+        "t,px,py,pz\n0,0,0,1\n1,0,0,1\n4,1,1,1.5\n6,1,1,1.5\n",
+    )
+    .unwrap();
+    let j = json(&sama(&[
+        "simulate",
+        "--trajectory",
+        path.to_str().unwrap(),
+        "--vehicle",
+        "configs/vehicles/quadrotor.toml",
+        "--json",
+    ]));
+    assert_eq!(j["status"], "completed");
+    assert_eq!(j["steps"], 3000);
+    assert_eq!(j["vehicle"], "quadrotor");
+    assert!(j["ape_m"].as_f64().unwrap() < 0.1, "{j}");
+}

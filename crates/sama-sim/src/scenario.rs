@@ -1,0 +1,262 @@
+//! Scenarios as data (DESIGN.md §3): a base parameter process plus half-space regions that
+//! override entries of e while the vehicle is inside them.
+//!
+//! ```toml
+//! name = "wind"
+//! [base]
+//! ranges = "test"             # nominal | train | test (from the vehicle file)
+//! switch_probability = 0.002  # per 2 ms step and entry
+//! initial = "sample"          # sample | nominal
+//! [[regions]]
+//! normal = [1.0, 0.0, 0.0]    # region = { p : normal · p <= offset_m }
+//! offset_m = 0.0
+//! set = { fext_y = 6.0 }              # absolute values
+//! scale_nominal = { mass = 2.0 }      # multiples of the nominal value
+//! ```
+//!
+//! Inside a region, `scale_nominal` entries become factor × nominal and `set` entries take the
+//! given value; later regions win over earlier ones.
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_finite, parse_toml, read_text, ConfigError};
+use crate::params::{EnvParams, ParamRanges, PartialParams, N_PARAMS};
+use crate::process::{InitialParams, ParamProcess};
+use crate::vehicle::Vehicle;
+
+/// Which ranges of the vehicle file the base process draws from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RangesChoice {
+    /// e fixed at the nominal vector.
+    Nominal,
+    /// Paper Table I, train column.
+    Train,
+    /// Paper Table I, test column.
+    Test,
+}
+
+/// How e is set at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitialChoice {
+    /// Drawn uniformly from the ranges.
+    #[default]
+    Sample,
+    /// The nominal vector.
+    Nominal,
+}
+
+/// The base process of a scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseProcess {
+    /// Which ranges to draw from.
+    pub ranges: RangesChoice,
+    /// Probability that an entry re-draws at a 2 ms step (train 0.001, test 0.002).
+    pub switch_probability: f64,
+    /// How e is set at t = 0.
+    #[serde(default)]
+    pub initial: InitialChoice,
+}
+
+/// A half-space { p : n · p <= offset } in which some entries of e are overridden.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// Normal n of the half-space, world frame (need not be unit).
+    pub normal: [f64; 3],
+    /// Offset [m]: the region holds the positions with n · p <= offset.
+    pub offset_m: f64,
+    /// Entries set to absolute values inside the region.
+    #[serde(default)]
+    pub set: PartialParams,
+    /// Entries set to factor × nominal inside the region.
+    #[serde(default)]
+    pub scale_nominal: PartialParams,
+}
+
+impl Region {
+    /// Whether a world position lies in the region.
+    pub fn contains(&self, position_world: &Vector3<f64>) -> bool {
+        Vector3::from(self.normal).dot(position_world) <= self.offset_m
+    }
+
+    fn apply(&self, e: &mut [f64; N_PARAMS], nominal: &[f64; N_PARAMS]) {
+        for (i, f) in self.scale_nominal.as_array().into_iter().enumerate() {
+            if let Some(f) = f {
+                e[i] = f * nominal[i];
+            }
+        }
+        for (i, v) in self.set.as_array().into_iter().enumerate() {
+            if let Some(v) = v {
+                e[i] = v;
+            }
+        }
+    }
+}
+
+/// A scenario file as written (`configs/scenarios/*.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name, e.g. `wind`.
+    pub name: String,
+    /// One line for humans.
+    #[serde(default)]
+    pub description: String,
+    /// The random process that regions override.
+    pub base: BaseProcess,
+    /// Regions, applied in order.
+    #[serde(default)]
+    pub regions: Vec<Region>,
+}
+
+/// The built-in scenarios, by name.
+pub const BUILTIN_SCENARIOS: [(&str, &str); 5] = [
+    (
+        "nominal",
+        include_str!("../../../configs/scenarios/nominal.toml"),
+    ),
+    (
+        "train",
+        include_str!("../../../configs/scenarios/train.toml"),
+    ),
+    ("test", include_str!("../../../configs/scenarios/test.toml")),
+    ("wind", include_str!("../../../configs/scenarios/wind.toml")),
+    (
+        "model-error",
+        include_str!("../../../configs/scenarios/model-error.toml"),
+    ),
+];
+
+impl Scenario {
+    /// A built-in scenario by name (`nominal`, `train`, `test`, `wind`, `model-error`).
+    pub fn builtin(name: &str) -> Result<Self, ConfigError> {
+        let (_, text) = BUILTIN_SCENARIOS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ConfigError::UnknownName {
+                kind: "scenario",
+                name: name.to_string(),
+                expected: BUILTIN_SCENARIOS.map(|(n, _)| n).join(", "),
+                extension: "toml",
+            })?;
+        Self::from_toml(text, &format!("<built-in scenario {name}>"))
+    }
+
+    /// A built-in name, or else a path to a scenario TOML file.
+    pub fn resolve(name_or_path: &str) -> Result<Self, ConfigError> {
+        if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == name_or_path) {
+            return Self::builtin(name_or_path);
+        }
+        let path = Path::new(name_or_path);
+        if path.extension().is_some_and(|e| e == "toml") || path.exists() {
+            let text = read_text(path)?;
+            return Self::from_toml(&text, &path.display().to_string());
+        }
+        Self::builtin(name_or_path)
+    }
+
+    /// Parses and checks a scenario; `file` names it in errors.
+    pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let s: Scenario = parse_toml(text, file)?;
+        s.validate(file)?;
+        Ok(s)
+    }
+
+    fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let p = self.base.switch_probability;
+        if !(0.0..=1.0).contains(&p) {
+            return Err(ConfigError::invalid(
+                file,
+                "base.switch_probability",
+                format!("must be in [0, 1], got {p}"),
+            ));
+        }
+        for (k, r) in self.regions.iter().enumerate() {
+            let field = |f: &str| format!("regions[{k}].{f}");
+            for v in r.normal {
+                check_finite(file, &field("normal"), v)?;
+            }
+            if r.normal.iter().all(|v| *v == 0.0) {
+                return Err(ConfigError::invalid(
+                    file,
+                    field("normal"),
+                    "must not be zero",
+                ));
+            }
+            check_finite(file, &field("offset_m"), r.offset_m)?;
+            // The overridden entries must still form a physical e: apply the region to a vector
+            // of ones (scales act on a positive nominal, so their sign is what matters).
+            let mut e = [1.0; N_PARAMS];
+            r.apply(&mut e, &[1.0; N_PARAMS]);
+            EnvParams::from_array(e).validate(file, &format!("regions[{k}]."))?;
+        }
+        Ok(())
+    }
+
+    /// The ranges the base process draws from, for `vehicle`.
+    pub fn base_ranges(&self, vehicle: &Vehicle) -> ParamRanges {
+        match self.base.ranges {
+            RangesChoice::Nominal => ParamRanges::point(&vehicle.nominal_params()),
+            RangesChoice::Train => *vehicle.train_ranges(),
+            RangesChoice::Test => *vehicle.test_ranges(),
+        }
+    }
+}
+
+/// One realization of a scenario: the seeded base process and the regions.
+#[derive(Debug, Clone)]
+pub struct Environment {
+    regions: Vec<Region>,
+    nominal: [f64; N_PARAMS],
+    process: ParamProcess,
+}
+
+impl Environment {
+    /// Realization number `seed` of `scenario` for `vehicle`.
+    pub fn new(scenario: &Scenario, vehicle: &Vehicle, seed: u64) -> Self {
+        let nominal = vehicle.nominal_params();
+        let initial = match scenario.base.initial {
+            InitialChoice::Sample => InitialParams::Sample,
+            InitialChoice::Nominal => InitialParams::Nominal,
+        };
+        Environment {
+            regions: scenario.regions.clone(),
+            nominal: nominal.to_array(),
+            process: ParamProcess::new(
+                &scenario.base_ranges(vehicle),
+                scenario.base.switch_probability,
+                initial,
+                &nominal,
+                seed,
+            ),
+        }
+    }
+
+    /// The e that acts on a vehicle at `position_world` now: the base process with the
+    /// overrides of every region that contains the position.
+    pub fn params_at(&self, position_world: &Vector3<f64>) -> EnvParams {
+        let base = self.process.current();
+        if self.regions.is_empty() {
+            return *base;
+        }
+        let mut e = base.to_array();
+        for r in self.regions.iter().filter(|r| r.contains(position_world)) {
+            r.apply(&mut e, &self.nominal);
+        }
+        EnvParams::from_array(e)
+    }
+
+    /// Advances the base process by one step.
+    pub fn advance(&mut self) -> bool {
+        self.process.advance()
+    }
+}
