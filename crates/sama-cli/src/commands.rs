@@ -1,6 +1,6 @@
 //! The subcommands.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Result;
@@ -8,7 +8,7 @@ use clap::Args;
 use serde::Serialize;
 use serde_json::json;
 
-use sama_control::{LqrDesign, LqrWeights};
+use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
     run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, Scenario,
@@ -21,7 +21,7 @@ use crate::output::{atomic_write, rows, rows_dyn};
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// Controller: lqr.
+    /// Controller: lqr, expert, rtmpc-do.
     #[arg(long, default_value = "lqr")]
     controller: String,
     /// Trajectory: heart, eight, or a CSV file t,px,py,pz[,vx,vy,vz].
@@ -36,6 +36,9 @@ pub struct SimulateArgs {
     /// Run directory of a trained policy (learned controllers).
     #[arg(long)]
     run: Option<PathBuf>,
+    /// Expert (RTMPC) settings as TOML (default: the built-in ones, configs/expert.toml).
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
     /// Seed of the environment realization.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -69,7 +72,8 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let vehicle = Vehicle::resolve(&args.vehicle)?;
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
-    let mut controller = controllers::build(&args.controller, &vehicle)?;
+    let expert = load_expert_config(args.expert_config.as_deref())?;
+    let mut controller = controllers::build(&args.controller, &vehicle, &expert)?;
     let _ = &args.run; // read by learned controllers
 
     let config = EpisodeConfig {
@@ -129,6 +133,14 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// The expert settings from `path`, or the defaults.
+pub fn load_expert_config(path: Option<&Path>) -> Result<RtmpcConfig> {
+    Ok(match path {
+        None => RtmpcConfig::default(),
+        Some(p) => RtmpcConfig::from_toml(&read_text(p)?, &p.display().to_string())?,
+    })
+}
+
 /// Arguments of `sama inspect`.
 #[derive(Args, Debug)]
 pub struct InspectArgs {
@@ -138,6 +150,9 @@ pub struct InspectArgs {
     /// Vehicle: hexacopter, quadrotor, or a TOML file.
     #[arg(long, default_value = "hexacopter")]
     vehicle: String,
+    /// Expert (RTMPC) settings as TOML.
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -155,6 +170,9 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         e.validate(&file, "")?;
         e
     };
+    let expert = load_expert_config(args.expert_config.as_deref())?;
+    let design = RtmpcDesign::new(&vehicle, &e, &expert)?;
+    let input = InputBox::new(&vehicle, &e, &design.kz, &expert);
     let weights = LqrWeights::default();
     let plan = LqrDesign::hover(&e, &weights, WINDOW_DT)?;
     let control = LqrDesign::hover(&e, &weights, DT_S)?;
@@ -175,6 +193,18 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         "hover_thrusts_n": vehicle.hover_thrusts(&e).as_slice(),
         "thrust_limits_n": [vehicle.thrust_limits().0, vehicle.thrust_limits().1],
         "state_bounds": vehicle.state_bounds(),
+        "expert": {
+            "Q": rows(&design.Q),
+            "R": rows(&design.R),
+            "P": rows(&design.P),
+            "K_ancillary": rows(&design.K),
+            "w_max": design.w_max.as_slice(),
+        },
+        "tube_half_widths": design.tube.as_slice(),
+        "x_bounds_tightened": [design.x_lo.as_slice(), design.x_hi.as_slice()],
+        "u_equilibrium": input.u_eq.as_slice(),
+        "u_bounds": [input.lo.as_slice(), input.hi.as_slice()],
+        "u_bounds_tightened": [input.lo_tight.as_slice(), input.hi_tight.as_slice()],
     });
     if args.json {
         println!("{}", serde_json::to_string(&doc)?);
@@ -191,6 +221,127 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
             plan.K
         );
         eprintln!("use --json for every matrix");
+    }
+    Ok(())
+}
+
+/// Arguments of `sama bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Comma-separated controllers to time.
+    #[arg(long, default_value = "lqr,expert,rtmpc-do")]
+    controllers: String,
+    /// Trajectory flown while timing.
+    #[arg(long, default_value = "heart")]
+    trajectory: String,
+    /// Scenario flown while timing (paper Table III: heart + wind).
+    #[arg(long, default_value = "wind")]
+    scenario: String,
+    /// Vehicle: hexacopter, quadrotor, or a TOML file.
+    #[arg(long, default_value = "hexacopter")]
+    vehicle: String,
+    /// Run directory of a trained policy (learned controllers).
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Expert (RTMPC) settings as TOML.
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
+    /// Seed of the environment realization.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Times every `act` call of the controller inside.
+struct Timed<'a> {
+    inner: &'a mut dyn sama_sim::Controller,
+    samples_s: Vec<f64>,
+}
+
+impl sama_sim::Controller for Timed<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn access(&self) -> sama_sim::Access {
+        self.inner.access()
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    fn act(&mut self, obs: &sama_sim::Observation) -> sama_sim::RotorThrusts {
+        let t0 = Instant::now();
+        let f = self.inner.act(obs);
+        self.samples_s.push(t0.elapsed().as_secs_f64());
+        f
+    }
+    fn stats(&self) -> sama_sim::ControllerStats {
+        self.inner.stats()
+    }
+}
+
+/// `sama bench`: time per action of each controller over one 10 s episode at 500 Hz, one
+/// thread (paper Table III).
+pub fn bench(args: &BenchArgs) -> Result<()> {
+    let vehicle = Vehicle::resolve(&args.vehicle)?;
+    let scenario = Scenario::resolve(&args.scenario)?;
+    let trajectory = Trajectory::resolve(&args.trajectory)?;
+    let expert = load_expert_config(args.expert_config.as_deref())?;
+    let _ = &args.run; // read by learned controllers
+    let mut rows_out = Vec::new();
+    for name in args
+        .controllers
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        let mut controller = controllers::build(name, &vehicle, &expert)?;
+        let mut timed = Timed {
+            inner: controller.as_mut(),
+            samples_s: Vec::with_capacity(5000),
+        };
+        let mut env = Environment::new(&scenario, &vehicle, args.seed);
+        let config = EpisodeConfig {
+            record: false,
+            ..EpisodeConfig::default()
+        };
+        let episode = run_episode(&vehicle, &mut env, &trajectory, &mut timed, &config);
+        let mut ms: Vec<f64> = timed.samples_s.iter().map(|s| s * 1e3).collect();
+        ms.sort_by(f64::total_cmp);
+        let n = ms.len().max(1) as f64;
+        let mean = ms.iter().sum::<f64>() / n;
+        let sd = (ms.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let pct = |p: f64| {
+            ms.get(((ms.len() as f64 - 1.0) * p).round() as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        let row = json!({
+            "controller": name,
+            "actions": ms.len(),
+            "mean_ms": mean,
+            "sd_ms": sd,
+            "min_ms": ms.first().copied().unwrap_or(f64::NAN),
+            "max_ms": ms.last().copied().unwrap_or(f64::NAN),
+            "median_ms": pct(0.5),
+            "p99_ms": pct(0.99),
+            "ape_m": episode.summary.ape_m,
+            "solver_failures": episode.summary.solver_failures,
+        });
+        eprintln!(
+            "{name:>10}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
+            pct(0.5), mean, sd, ms.first().copied().unwrap_or(f64::NAN), pct(0.99), ms.last().copied().unwrap_or(f64::NAN), ms.len()
+        );
+        rows_out.push(row);
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(
+                &json!({ "trajectory": trajectory.name(), "scenario": scenario.name, "controllers": rows_out })
+            )?
+        );
     }
     Ok(())
 }

@@ -26,6 +26,8 @@ enum Command {
     Simulate(commands::SimulateArgs),
     /// Print the hover model, LQR design and allocation for a parameter vector.
     Inspect(commands::InspectArgs),
+    /// Time each controller's action over one 10 s episode (paper Table III).
+    Bench(commands::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +43,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate(&args),
         Command::Inspect(args) => commands::inspect(&args),
+        Command::Bench(args) => commands::bench(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -11,7 +11,7 @@
 
 use nalgebra::SMatrix;
 
-use crate::linearize::{ContinuousModel, NU, NX};
+use crate::linearize::{ContinuousModel, NU, NW, NX};
 
 /// A discrete-time linear model x_{k+1} = A x_k + B u_k at step `dt_s`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,4 +63,19 @@ pub fn zero_order_hold(model: &ContinuousModel, dt_s: f64) -> DiscreteModel {
         B: E.fixed_view::<NX, NU>(0, NX).into_owned(),
         dt_s,
     }
+}
+
+/// ZOH discretization of a disturbance input G (w held over the step) together with the
+/// model: the block G_d of exp([A G; 0 0] dt).
+pub fn zero_order_hold_disturbance(
+    model: &ContinuousModel,
+    G: &SMatrix<f64, NX, NW>,
+    dt_s: f64,
+) -> SMatrix<f64, NX, NW> {
+    const N: usize = NX + NW;
+    let mut M = SMatrix::<f64, N, N>::zeros();
+    M.fixed_view_mut::<NX, NX>(0, 0)
+        .copy_from(&(model.A * dt_s));
+    M.fixed_view_mut::<NX, NW>(0, NX).copy_from(&(G * dt_s));
+    expm(&M).fixed_view::<NX, NW>(0, NX).into_owned()
 }

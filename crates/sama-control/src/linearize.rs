@@ -52,3 +52,18 @@ pub fn hover_jacobian(e: &EnvParams) -> ContinuousModel {
     B[(5, 0)] = 1.0 / e.mass;
     ContinuousModel { A, B }
 }
+
+/// Number of external disturbance inputs w = (f_ext (world), τ_ext (body)).
+pub const NW: usize = 6;
+
+/// How w = (f_ext [N], τ_ext [N m]) enters eq. 10 at hover: v̇ += f_ext / m, ω̇ += τ_ext / J
+/// (the affine term of the expert's planning model and the disturbance input of the tube).
+pub fn disturbance_input(e: &EnvParams) -> SMatrix<f64, NX, NW> {
+    let mut G = SMatrix::<f64, NX, NW>::zeros();
+    let j = e.inertia();
+    for i in 0..3 {
+        G[(3 + i, i)] = 1.0 / e.mass;
+        G[(9 + i, 3 + i)] = 1.0 / j[i];
+    }
+    G
+}

@@ -1,0 +1,749 @@
+//! Robust Tube MPC (paper §III-A, eq. 2–5): the design for one e (planning model, terminal
+//! cost, ancillary gain, tube, tightened sets), the receding-horizon core, and the `expert`
+//! controller that sees the true e.
+//!
+//! One 500 Hz step (re-solving every step by default):
+//! 1. the design for e is taken from the cache or computed ([`RtmpcDesign::new`]);
+//! 2. the QP of eq. 3–5 is built: stage references from the window with the tilt that the
+//!    reference's acceleration, drag and the known external force need, x̌_0 ∈ [x − z, x + z]
+//!    ∩ (X ⊖ Z), x̌_i ∈ X ⊖ Z, ǔ_i ∈ U ⊖ KZ;
+//! 3. it is solved by the per-axis IPM when it decouples, else by the coupled one; Clarabel
+//!    takes over if ours does not converge;
+//! 4. the ancillary law u = ǔ_0* + K (x − x̌_0*) (eq. 2) gives (δf, τ), tilt-compensated and
+//!    mixed to rotor thrusts ([`crate::input`]).
+//!
+//! When no solve succeeds, the step is counted as a solver failure and the ancillary law acts
+//! around the previous plan (propagated at the control step), or around the reference with the
+//! LQR gain K once that plan has run out.
+#![allow(non_snake_case)]
+
+use std::collections::HashMap;
+use std::rc::Rc;
+use std::time::Instant;
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use sama_sim::{
+    Access, ConfigError, Controller, ControllerStats, EnvParams, Observation, RefWindow,
+    RotorThrusts, State, Vehicle, DT_S, GRAVITY, WINDOW_DT,
+};
+
+use crate::dare::{lqr, DareError};
+use crate::discretize::{zero_order_hold, zero_order_hold_disturbance, DiscreteModel};
+use crate::input::{rotor_thrusts, state_error, wrap_angle};
+use crate::linearize::{disturbance_input, hover_jacobian, NU, NW, NX};
+use crate::oracle::solve_clarabel;
+use crate::qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
+use crate::split::{decouples, SplitIpm};
+use crate::tube::{monte_carlo_tube, TubeSettings};
+
+/// Everything of the expert that is configuration (docs/expert.md gives the reasons for each
+/// default). Loaded from TOML with [`RtmpcConfig::from_toml`]; `configs/expert.toml` holds the
+/// defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtmpcConfig {
+    /// Diagonal of the stage weight Q of eq. 4 over (p, v, φ θ ψ, ω).
+    pub q_diag: [f64; NX],
+    /// Diagonal of the stage weight R of eq. 4 over (δf [N], τ [N m]).
+    pub r_diag: [f64; NU],
+    /// Diagonal of the ancillary LQR's state weight (gain K at the control step).
+    pub ancillary_q_diag: [f64; NX],
+    /// Diagonal of the ancillary LQR's input weight.
+    pub ancillary_r_diag: [f64; NU],
+    /// Planning horizon N (paper: 25).
+    pub horizon: usize,
+    /// Planning step [s] (paper: 0.04).
+    pub dt_plan_s: f64,
+    /// W = this fraction of the training ranges of f_ext and τ_ext (paper: 1).
+    pub disturbance_fraction: f64,
+    /// Monte-Carlo rollouts for the tube.
+    pub tube_rollouts: usize,
+    /// Steps per rollout [control steps of 2 ms].
+    pub tube_steps: usize,
+    /// Seed of the tube rollouts.
+    pub tube_seed: u64,
+    /// Fraction of the rotors' margin around the equilibrium given to (τ_x, τ_y, τ_z); the rest
+    /// goes to the collective thrust.
+    pub torque_share: [f64; 3],
+    /// The input tightening KZ is capped at this fraction of each input's half-range.
+    pub tightening_cap: f64,
+    /// Re-solve every this many control steps (1: 500 Hz; 5: 100 Hz).
+    pub resolve_every: usize,
+}
+
+impl Default for RtmpcConfig {
+    fn default() -> Self {
+        RtmpcConfig {
+            q_diag: [
+                1000.0, 1000.0, 1000.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
+            ],
+            r_diag: [1.0; NU],
+            ancillary_q_diag: [
+                100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
+            ],
+            ancillary_r_diag: [1.0, 100.0, 100.0, 100.0],
+            horizon: 25,
+            dt_plan_s: WINDOW_DT,
+            disturbance_fraction: 0.25,
+            tube_rollouts: 16,
+            tube_steps: 1000,
+            tube_seed: 0,
+            torque_share: [0.3, 0.3, 0.1],
+            tightening_cap: 0.5,
+            resolve_every: 1,
+        }
+    }
+}
+
+impl RtmpcConfig {
+    /// Parses and validates a TOML expert config; errors name `file`, the field and the rule.
+    pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let cfg: RtmpcConfig = sama_sim::error::parse_toml(text, file)?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Checks every field's rule.
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, rule: String| Err(ConfigError::invalid(file, field, rule));
+        for (name, d) in [
+            ("q_diag", &self.q_diag[..]),
+            ("ancillary_q_diag", &self.ancillary_q_diag[..]),
+        ] {
+            if d.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                return bad(name, format!("entries must be finite and >= 0, got {d:?}"));
+            }
+        }
+        for (name, d) in [
+            ("r_diag", &self.r_diag[..]),
+            ("ancillary_r_diag", &self.ancillary_r_diag[..]),
+        ] {
+            if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return bad(name, format!("entries must be finite and > 0, got {d:?}"));
+            }
+        }
+        if self.horizon < 2 || self.horizon > WINDOW_LEN_MAX {
+            return bad(
+                "horizon",
+                format!("must be in 2..={WINDOW_LEN_MAX}, got {}", self.horizon),
+            );
+        }
+        if !(self.dt_plan_s > 0.0 && self.dt_plan_s.is_finite()) {
+            return bad("dt_plan_s", format!("must be > 0, got {}", self.dt_plan_s));
+        }
+        if !(0.0..=1.0).contains(&self.disturbance_fraction) {
+            return bad(
+                "disturbance_fraction",
+                format!("must be in [0, 1], got {}", self.disturbance_fraction),
+            );
+        }
+        if self.tube_rollouts == 0 || self.tube_steps == 0 {
+            return bad(
+                "tube_rollouts",
+                "tube_rollouts and tube_steps must be >= 1".to_string(),
+            );
+        }
+        let share: f64 = self.torque_share.iter().sum();
+        if self.torque_share.iter().any(|s| s.is_nan() || *s <= 0.0) || share >= 1.0 {
+            return bad(
+                "torque_share",
+                format!(
+                    "entries must be > 0 and sum to < 1, got {:?}",
+                    self.torque_share
+                ),
+            );
+        }
+        if !(0.0..1.0).contains(&self.tightening_cap) {
+            return bad(
+                "tightening_cap",
+                format!("must be in [0, 1), got {}", self.tightening_cap),
+            );
+        }
+        if self.resolve_every == 0 {
+            return bad("resolve_every", "must be >= 1".to_string());
+        }
+        Ok(())
+    }
+}
+
+/// The reference window's length bounds the horizon.
+const WINDOW_LEN_MAX: usize = sama_sim::WINDOW_LEN;
+
+/// Why a design could not be made.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    /// A Riccati equation had no stabilizing solution.
+    #[error("RTMPC design: {0}")]
+    Dare(#[from] DareError),
+    /// The tube is wider than the state constraint set on some entry.
+    #[error("RTMPC design: X ⊖ Z is empty on state {state} (tube half-width {half_width})")]
+    EmptyTightenedSet {
+        /// State index (p, v, φ θ ψ, ω order).
+        state: usize,
+        /// The tube half-width there.
+        half_width: f64,
+    },
+}
+
+/// The part of an RTMPC design that depends on the dynamics entries of e (mass, J, drag).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RtmpcDesign {
+    /// Planning model at dt_plan (eq. 10 discretized).
+    pub plan: DiscreteModel,
+    /// Disturbance input of the planning model: c = G_plan w_ext.
+    pub plan_G: SMatrix<f64, NX, NW>,
+    /// The model at the control step (nominal propagation between re-solves, tube).
+    pub fine: DiscreteModel,
+    /// Disturbance input at the control step.
+    pub fine_G: SMatrix<f64, NX, NW>,
+    /// Stage weight Q.
+    pub Q: SMatrix<f64, NX, NX>,
+    /// Stage weight R.
+    pub R: SMatrix<f64, NU, NU>,
+    /// Terminal weight P: the DARE of the planning model with (Q, R).
+    pub P: SMatrix<f64, NX, NX>,
+    /// Ancillary gain K at the control step (eq. 2).
+    pub K: SMatrix<f64, NU, NX>,
+    /// Tube half-widths z (Z = [−z, z]).
+    pub tube: SVector<f64, NX>,
+    /// W half-widths (f_ext [N], τ_ext [N m]).
+    pub w_max: SVector<f64, NW>,
+    /// X ⊖ Z lower bounds.
+    pub x_lo: SVector<f64, NX>,
+    /// X ⊖ Z upper bounds.
+    pub x_hi: SVector<f64, NX>,
+    /// KZ: Σ_j |K_ij| z_j per input (before the cap).
+    pub kz: SVector<f64, NU>,
+}
+
+impl RtmpcDesign {
+    /// The design for `e` on `vehicle` (its state bounds and training ranges).
+    pub fn new(vehicle: &Vehicle, e: &EnvParams, cfg: &RtmpcConfig) -> Result<Self, DesignError> {
+        let cont = hover_jacobian(e);
+        let G = disturbance_input(e);
+        let plan = zero_order_hold(&cont, cfg.dt_plan_s);
+        let fine = zero_order_hold(&cont, DT_S);
+        let plan_G = zero_order_hold_disturbance(&cont, &G, cfg.dt_plan_s);
+        let fine_G = zero_order_hold_disturbance(&cont, &G, DT_S);
+        let Q = SMatrix::from_diagonal(&cfg.q_diag.into());
+        let R = SMatrix::from_diagonal(&cfg.r_diag.into());
+        let (_, P) = lqr(&plan.A, &plan.B, &Q, &R)?;
+        let Qa = SMatrix::from_diagonal(&cfg.ancillary_q_diag.into());
+        let Ra = SMatrix::from_diagonal(&cfg.ancillary_r_diag.into());
+        let (K, _) = lqr(&fine.A, &fine.B, &Qa, &Ra)?;
+        let tr = vehicle.train_ranges();
+        let half = |r: [f64; 2]| 0.5 * (r[1] - r[0]) * cfg.disturbance_fraction;
+        let w_max = SVector::<f64, NW>::from([
+            half(tr.fext_x),
+            half(tr.fext_y),
+            half(tr.fext_z),
+            half(tr.text_x),
+            half(tr.text_y),
+            half(tr.text_z),
+        ]);
+        let tube = monte_carlo_tube(
+            &fine.A,
+            &fine.B,
+            &K,
+            &fine_G,
+            &w_max,
+            &TubeSettings {
+                rollouts: cfg.tube_rollouts,
+                steps: cfg.tube_steps,
+                seed: cfg.tube_seed,
+            },
+        );
+        let (lo, hi) = vehicle.state_bounds().as_box();
+        let x_lo = SVector::<f64, NX>::from(lo) + tube;
+        let x_hi = SVector::<f64, NX>::from(hi) - tube;
+        for j in 0..NX {
+            if x_lo[j] >= x_hi[j] {
+                return Err(DesignError::EmptyTightenedSet {
+                    state: j,
+                    half_width: tube[j],
+                });
+            }
+        }
+        let kz = K.abs() * tube;
+        Ok(RtmpcDesign {
+            plan,
+            plan_G,
+            fine,
+            fine_G,
+            Q,
+            R,
+            P,
+            K,
+            tube,
+            w_max,
+            x_lo,
+            x_hi,
+            kz,
+        })
+    }
+}
+
+/// The input box of (δf, τ) for one e: the equilibrium input and the bounds that keep every
+/// rotor within its limits through the allocation, before and after the tightening by KZ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputBox {
+    /// u_eq = (−f_ext,z, −τ_ext): the input that holds a level hover against the known
+    /// disturbance.
+    pub u_eq: SVector<f64, NU>,
+    /// U lower bounds.
+    pub lo: SVector<f64, NU>,
+    /// U upper bounds.
+    pub hi: SVector<f64, NU>,
+    /// U ⊖ KZ lower bounds.
+    pub lo_tight: SVector<f64, NU>,
+    /// U ⊖ KZ upper bounds.
+    pub hi_tight: SVector<f64, NU>,
+}
+
+impl InputBox {
+    /// The box for `e` given the tube's input tightening `kz`.
+    ///
+    /// Around the equilibrium thrusts f_eq = M⁺(m g + u_eq,0, u_eq,τ), rotor i has the margins
+    /// L_i = f_eq,i − f_min below and U_i = f_max − f_eq,i above. Raising input j by h moves
+    /// rotor i by c_ji h (c_j the j-th column of M⁺), so torque j may rise by
+    /// `torque_share[j]` · min_i (U_i / c_ji if c_ji > 0, else L_i / |c_ji|) and fall by the
+    /// same with L and U swapped; the collective gets what the torques leave. A box rather than
+    /// the exact polytope keeps the QP separable per axis. Where the equilibrium itself leaves a
+    /// rotor no margin (a light vehicle with a large external torque at a short arm: the
+    /// corners of the test range), that direction gets zero room, never a negative one.
+    pub fn new(vehicle: &Vehicle, e: &EnvParams, kz: &SVector<f64, NU>, cfg: &RtmpcConfig) -> Self {
+        let u_eq = SVector::<f64, NU>::from([-e.fext_z, -e.text_x, -e.text_y, -e.text_z]);
+        let (f_min, f_max) = vehicle.thrust_limits();
+        let n = vehicle.rotor_count();
+        let torque = |u: &SVector<f64, NU>| nalgebra::Vector3::new(u[1], u[2], u[3]);
+        // margins at the collective alone (see the doc comment for why the equilibrium torque
+        // is not subtracted)
+        let f_eq = vehicle.mix(
+            e.mass * GRAVITY + u_eq[0],
+            &nalgebra::Vector3::zeros(),
+            e.arm,
+        );
+        let column = |j: usize| {
+            let mut u = SVector::<f64, NU>::zeros();
+            u[j] = 1.0;
+            vehicle.mix(u[0], &torque(&u), e.arm)
+        };
+        let cols: [RotorThrusts; NU] = [column(0), column(1), column(2), column(3)];
+        let coef = |j: usize, i: usize| cols[j].as_slice()[i];
+        let lower = |i: usize| (f_eq.as_slice()[i] - f_min).max(0.0);
+        let upper = |i: usize| (f_max - f_eq.as_slice()[i]).max(0.0);
+        // room of input j upwards and downwards with the rotor margins (lo_i, up_i)
+        let room = |j: usize, lo: &dyn Fn(usize) -> f64, up: &dyn Fn(usize) -> f64| {
+            let (mut rise, mut fall) = (f64::INFINITY, f64::INFINITY);
+            for i in 0..n {
+                let c = coef(j, i);
+                if c > 1e-12 {
+                    rise = rise.min(up(i) / c);
+                    fall = fall.min(lo(i) / c);
+                } else if c < -1e-12 {
+                    rise = rise.min(lo(i) / -c);
+                    fall = fall.min(up(i) / -c);
+                }
+            }
+            (rise, fall)
+        };
+        let mut rise = [0.0; NU];
+        let mut fall = [0.0; NU];
+        for j in 1..NU {
+            let (r, f) = room(j, &lower, &upper);
+            rise[j] = cfg.torque_share[j - 1] * r;
+            fall[j] = cfg.torque_share[j - 1] * f;
+        }
+        // what the torques may use of each rotor's margins, in the worst direction
+        let used = |i: usize| -> (f64, f64) {
+            let (mut down, mut up) = (0.0, 0.0);
+            for j in 1..NU {
+                let c = coef(j, i);
+                let (a, b) = (c * rise[j], -c * fall[j]);
+                up += a.max(b).max(0.0);
+                down += (-a).max(-b).max(0.0);
+            }
+            (down, up)
+        };
+        let left_lo = |i: usize| (lower(i) - used(i).0).max(0.0);
+        let left_up = |i: usize| (upper(i) - used(i).1).max(0.0);
+        let (r0, f0) = room(0, &left_lo, &left_up);
+        rise[0] = r0;
+        fall[0] = f0;
+        let lo = u_eq - SVector::<f64, NU>::from(fall);
+        let hi = u_eq + SVector::<f64, NU>::from(rise);
+        let half = (hi - lo) * 0.5;
+        let tight = SVector::<f64, NU>::from_fn(|j, _| kz[j].min(cfg.tightening_cap * half[j]));
+        InputBox {
+            u_eq,
+            lo,
+            hi,
+            lo_tight: lo + tight,
+            hi_tight: hi - tight,
+        }
+    }
+}
+
+/// Counters of an [`Rtmpc`] since its last reset.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RtmpcStats {
+    /// QP solves attempted.
+    pub solves: usize,
+    /// Solves by the per-axis path.
+    pub split_solves: usize,
+    /// Solves where our IPM did not return Solved.
+    pub solver_failures: usize,
+    /// Of those, how many Clarabel then solved.
+    pub oracle_rescues: usize,
+    /// Steps where the fallback (previous plan or LQR) acted.
+    pub fallback_steps: usize,
+    /// Designs computed (cache misses).
+    pub designs: usize,
+    /// Wall time spent on designs [s] (not part of any result).
+    pub design_time_s: f64,
+    /// Total IPM iterations.
+    pub iterations: usize,
+}
+
+/// Cache key: the entries of e that change A, B, K, P and Z (mass, J, c_dv, c_dω).
+type DesignKey = [u64; 6];
+
+fn design_key(e: &EnvParams) -> DesignKey {
+    [e.mass, e.jx, e.jy, e.jz, e.cdv, e.cdw].map(f64::to_bits)
+}
+
+/// Designs kept at most; the cache is cleared when full (the process rarely revisits values,
+/// region overrides do every time).
+const DESIGN_CACHE_SIZE: usize = 64;
+
+/// The plan being tracked: its nominal states and inputs, and where along it we are.
+#[derive(Debug, Clone)]
+struct Plan {
+    u: Vec<SVector<f64, NU>>,
+    /// The nominal state x̌ now (propagated at the control step since the solve).
+    x_nom: State,
+    /// Control steps since the solve.
+    age: usize,
+    design: Rc<RtmpcDesign>,
+    input: InputBox,
+}
+
+/// The receding-horizon RTMPC, for any source of e (true: `expert`; estimated: `rtmpc-do`).
+#[derive(Debug, Clone)]
+pub struct Rtmpc {
+    vehicle: Vehicle,
+    cfg: RtmpcConfig,
+    cache: HashMap<DesignKey, Rc<RtmpcDesign>>,
+    split: SplitIpm,
+    coupled: RiccatiIpm<NX, NU>,
+    qp: OcpQp<NX, NU>,
+    plan: Option<Plan>,
+    stats: RtmpcStats,
+    last_status: Option<QpStatus>,
+}
+
+impl Rtmpc {
+    /// An RTMPC for `vehicle` with `cfg` (validated by the caller).
+    pub fn new(vehicle: &Vehicle, cfg: &RtmpcConfig) -> Self {
+        let settings = IpmSettings::default();
+        let n = cfg.horizon;
+        Rtmpc {
+            vehicle: vehicle.clone(),
+            cfg: cfg.clone(),
+            cache: HashMap::new(),
+            split: SplitIpm::new(settings),
+            coupled: RiccatiIpm::new(settings),
+            qp: OcpQp::zeros(n),
+            plan: None,
+            stats: RtmpcStats::default(),
+            last_status: None,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RtmpcConfig {
+        &self.cfg
+    }
+
+    /// Counters since the last reset.
+    pub fn stats(&self) -> &RtmpcStats {
+        &self.stats
+    }
+
+    /// The QP of the last solve (for tests and the solver benchmark).
+    pub fn last_qp(&self) -> &OcpQp<NX, NU> {
+        &self.qp
+    }
+
+    /// Status of the last solve attempt (None before the first).
+    pub fn last_status(&self) -> Option<QpStatus> {
+        self.last_status
+    }
+
+    /// Clears plan, warm starts and counters (keeps the design cache: designs depend only on e).
+    pub fn reset(&mut self) {
+        self.plan = None;
+        self.split.reset();
+        self.coupled.reset();
+        self.stats = RtmpcStats::default();
+        self.last_status = None;
+    }
+
+    /// The design for `e`, from the cache or new.
+    pub fn design(&mut self, e: &EnvParams) -> Result<Rc<RtmpcDesign>, DesignError> {
+        let key = design_key(e);
+        if let Some(d) = self.cache.get(&key) {
+            return Ok(d.clone());
+        }
+        let t0 = Instant::now();
+        let d = Rc::new(RtmpcDesign::new(&self.vehicle, e, &self.cfg)?);
+        self.stats.designs += 1;
+        self.stats.design_time_s += t0.elapsed().as_secs_f64();
+        if self.cache.len() >= DESIGN_CACHE_SIZE {
+            self.cache.clear();
+        }
+        self.cache.insert(key, d.clone());
+        Ok(d)
+    }
+
+    /// One control step: the input u = (δf, τ) of the hover model (eq. 2) for state `x`,
+    /// reference `window` and parameters `e` (true or estimated).
+    pub fn control(&mut self, x: &State, window: &RefWindow, e: &EnvParams) -> SVector<f64, NU> {
+        let due = match &self.plan {
+            None => true,
+            Some(p) => p.age + 1 >= self.cfg.resolve_every,
+        };
+        if due {
+            match self.design(e) {
+                Ok(design) => {
+                    if self.solve(x, window, e, design) {
+                        let p = self.plan.as_ref().expect("solved");
+                        return p.u[0] + p.design.K * state_error(x, &p.x_nom);
+                    }
+                }
+                Err(_) => {
+                    self.stats.solver_failures += 1;
+                    self.last_status = Some(QpStatus::NumericalError);
+                }
+            }
+            self.stats.fallback_steps += 1;
+        }
+        // Between re-solves, or after a failed one: track the previous plan.
+        if let Some(p) = self.plan.as_mut() {
+            let k = (p.age as f64 * DT_S / self.cfg.dt_plan_s).floor() as usize;
+            if k < p.u.len() {
+                let u_hold = p.u[k];
+                let d = &p.design;
+                let c = d.fine_G * w_ext(e);
+                p.x_nom = d.fine.A * p.x_nom + d.fine.B * u_hold + c;
+                p.age += 1;
+                let k_now = (p.age as f64 * DT_S / self.cfg.dt_plan_s).floor() as usize;
+                let u_nom = p.u[k_now.min(p.u.len() - 1)];
+                let u = u_nom + d.K * state_error(x, &p.x_nom);
+                let u = clamp(&u, &p.input.lo, &p.input.hi);
+                return u;
+            }
+            self.plan = None;
+        }
+        // No plan left: the LQR gain K around the reference, at the equilibrium input.
+        let design = match self.design(e) {
+            Ok(d) => d,
+            Err(_) => return SVector::zeros(),
+        };
+        let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
+        let u = input.u_eq + design.K * state_error(x, window.first());
+        clamp(&u, &input.lo, &input.hi)
+    }
+
+    /// Builds and solves the QP; on success stores the new plan and returns true.
+    fn solve(
+        &mut self,
+        x: &State,
+        window: &RefWindow,
+        e: &EnvParams,
+        design: Rc<RtmpcDesign>,
+    ) -> bool {
+        let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
+        self.build_qp(x, window, e, &design, &input);
+        self.stats.solves += 1;
+        let mut status = QpStatus::Infeasible;
+        let mut solved: Option<(State, Vec<SVector<f64, NU>>)> = None;
+        if !self.qp.has_empty_box() {
+            if decouples(&self.qp, 1e-12) {
+                self.stats.split_solves += 1;
+                status = self.split.solve(&self.qp);
+                self.stats.iterations += self.split.iterations();
+                if status == QpStatus::Solved {
+                    solved = Some((self.split.states()[0], self.split.inputs().to_vec()));
+                }
+            } else {
+                status = self.coupled.solve(&self.qp);
+                self.stats.iterations += self.coupled.iterations();
+                if status == QpStatus::Solved {
+                    solved = Some((self.coupled.states()[0], self.coupled.inputs().to_vec()));
+                }
+            }
+            if status != QpStatus::Solved {
+                self.stats.solver_failures += 1;
+                if status != QpStatus::Infeasible {
+                    let oracle = solve_clarabel(&self.qp);
+                    if oracle.status == QpStatus::Solved {
+                        self.stats.oracle_rescues += 1;
+                        solved = Some((oracle.x[0], oracle.u));
+                    }
+                }
+            }
+        } else {
+            self.stats.solver_failures += 1;
+        }
+        self.last_status = Some(status);
+        match solved {
+            Some((x0, u)) => {
+                self.plan = Some(Plan {
+                    u,
+                    x_nom: x0,
+                    age: 0,
+                    design,
+                    input,
+                });
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The QP of eq. 3–5 at state `x`.
+    fn build_qp(
+        &mut self,
+        x: &State,
+        window: &RefWindow,
+        e: &EnvParams,
+        d: &RtmpcDesign,
+        input: &InputBox,
+    ) {
+        let n = self.cfg.horizon;
+        let qp = &mut self.qp;
+        qp.A = d.plan.A;
+        qp.B = d.plan.B;
+        qp.c = d.plan_G * w_ext(e);
+        qp.Q = d.Q;
+        qp.R = d.R;
+        qp.P = d.P;
+        qp.u_ref = input.u_eq;
+        let dt = self.cfg.dt_plan_s;
+        let drag = e.cdv / e.mass;
+        let yaw_ref = x[8] - wrap_angle(x[8]); // the yaw target 0, unwrapped near x
+        qp.x_ref.resize(n + 1, SVector::zeros());
+        for i in 0..=n {
+            let w = &window.points;
+            let k = i.min(w.len() - 1);
+            let mut r = w[k];
+            if i >= w.len() {
+                // past the window: advance the last point at its velocity
+                let ahead = (i + 1 - w.len()) as f64 * dt;
+                for j in 0..3 {
+                    r[j] += ahead * r[3 + j];
+                }
+            }
+            // acceleration of the reference (finite difference of its velocity)
+            let (ka, kb) = if k + 1 < w.len() {
+                (k, k + 1)
+            } else {
+                (k - 1, k)
+            };
+            let ax = (w[kb][3] - w[ka][3]) / dt;
+            let ay = (w[kb][4] - w[ka][4]) / dt;
+            // tilt that produces it on the hover model with drag and the known force
+            r[7] = (ax + drag * r[3] - e.fext_x / e.mass) / GRAVITY;
+            r[6] = -(ay + drag * r[4] - e.fext_y / e.mass) / GRAVITY;
+            r[8] = yaw_ref;
+            qp.x_ref[i] = r;
+        }
+        qp.x_lo = d.x_lo;
+        qp.x_hi = d.x_hi;
+        for j in 0..NX {
+            let (lo, hi) = if j == 8 {
+                (x[j] - d.tube[j], x[j] + d.tube[j])
+            } else {
+                (
+                    (x[j] - d.tube[j]).max(d.x_lo[j]),
+                    (x[j] + d.tube[j]).min(d.x_hi[j]),
+                )
+            };
+            qp.x0_lo[j] = lo;
+            qp.x0_hi[j] = hi;
+        }
+        qp.u_lo = input.lo_tight;
+        qp.u_hi = input.hi_tight;
+    }
+}
+
+/// w_ext = (f_ext (world), τ_ext (body)) of e.
+fn w_ext(e: &EnvParams) -> SVector<f64, NW> {
+    SVector::<f64, NW>::from([e.fext_x, e.fext_y, e.fext_z, e.text_x, e.text_y, e.text_z])
+}
+
+fn clamp(u: &SVector<f64, NU>, lo: &SVector<f64, NU>, hi: &SVector<f64, NU>) -> SVector<f64, NU> {
+    SVector::from_fn(|j, _| {
+        if lo[j] <= hi[j] {
+            u[j].clamp(lo[j], hi[j])
+        } else {
+            u[j]
+        }
+    })
+}
+
+/// The `expert`: RTMPC with the true e (paper §IV-A, Phase 0), the teacher of every policy.
+#[derive(Debug, Clone)]
+pub struct Expert {
+    core: Rtmpc,
+    nominal: EnvParams,
+}
+
+impl Expert {
+    /// An expert for `vehicle` with `cfg`.
+    pub fn new(vehicle: &Vehicle, cfg: &RtmpcConfig) -> Self {
+        Expert {
+            core: Rtmpc::new(vehicle, cfg),
+            nominal: vehicle.nominal_params(),
+        }
+    }
+
+    /// The RTMPC inside (plans, designs, counters).
+    pub fn core(&self) -> &Rtmpc {
+        &self.core
+    }
+
+    /// Mutable access to the RTMPC inside.
+    pub fn core_mut(&mut self) -> &mut Rtmpc {
+        &mut self.core
+    }
+}
+
+impl Controller for Expert {
+    fn name(&self) -> &str {
+        "expert"
+    }
+
+    fn access(&self) -> Access {
+        Access::Privileged
+    }
+
+    fn reset(&mut self) {
+        self.core.reset();
+    }
+
+    fn act(&mut self, obs: &Observation) -> RotorThrusts {
+        let e = *obs.privileged.unwrap_or(&self.nominal);
+        let u = self.core.control(obs.state, obs.reference, &e);
+        rotor_thrusts(&self.core.vehicle, &e, obs.state, &u)
+    }
+
+    fn stats(&self) -> ControllerStats {
+        ControllerStats {
+            solver_failures: self.core.stats.solver_failures,
+        }
+    }
+}

@@ -1,0 +1,375 @@
+//! The RTMPC expert: our Riccati IPM against Clarabel on closed-loop QPs (coupled and per-axis),
+//! the tightened sets over the test range, an infeasible start, and closed-loop tracking.
+#![allow(non_snake_case)]
+
+use sama_control::oracle::solve_clarabel;
+use sama_control::split::{decouples, sub_qp, SplitIpm, AXIS_X, AXIS_Y, AXIS_YAW, AXIS_Z};
+use sama_control::{
+    Expert, InputBox, IpmSettings, OcpQp, QpStatus, RiccatiIpm, RtmpcConfig, RtmpcDesign, NU, NX,
+};
+use sama_sim::process::{seeded_rng, uniform};
+use sama_sim::{
+    run_episode, Access, Controller, EnvParams, Environment, EpisodeConfig, Observation,
+    RotorThrusts, Scenario, Trajectory, Vehicle,
+};
+
+/// Nominal parameters with the paper's 6 N wind where p_x ≤ 0 (no random process).
+const NOMINAL_WIND: &str = r#"
+name = "nominal-wind"
+[base]
+ranges = "train"
+switch_probability = 0.0
+initial = "nominal"
+[[regions]]
+normal = [1.0, 0.0, 0.0]
+offset_m = 0.0
+set = { fext_x = 0.0, fext_y = 6.0, fext_z = 0.0 }
+"#;
+
+/// Wraps the expert and keeps every `every`-th QP it solved.
+struct Recorder {
+    expert: Expert,
+    every: usize,
+    step: usize,
+    qps: Vec<OcpQp<NX, NU>>,
+}
+
+impl Controller for Recorder {
+    fn name(&self) -> &str {
+        "recorder"
+    }
+    fn access(&self) -> Access {
+        Access::Privileged
+    }
+    fn reset(&mut self) {
+        self.expert.reset();
+    }
+    fn act(&mut self, obs: &Observation) -> RotorThrusts {
+        let f = self.expert.act(obs);
+        if self.step % self.every == 0 {
+            self.qps.push(self.expert.core().last_qp().clone());
+        }
+        self.step += 1;
+        f
+    }
+}
+
+fn closed_loop_qps(
+    trajectory: &str,
+    scenario: &Scenario,
+    steps: usize,
+    every: usize,
+) -> Vec<OcpQp<NX, NU>> {
+    let vehicle = Vehicle::hexacopter();
+    let mut rec = Recorder {
+        expert: Expert::new(&vehicle, &RtmpcConfig::default()),
+        every,
+        step: 0,
+        qps: Vec::new(),
+    };
+    let mut env = Environment::new(scenario, &vehicle, 1);
+    let config = EpisodeConfig {
+        duration_s: Some(steps as f64 * 0.002),
+        record: false,
+        ..EpisodeConfig::default()
+    };
+    run_episode(
+        &vehicle,
+        &mut env,
+        &Trajectory::resolve(trajectory).unwrap(),
+        &mut rec,
+        &config,
+    );
+    rec.qps
+}
+
+/// |u0 − u0_ref| scaled by each input's range, worst entry.
+fn scaled_u0_error(
+    qp: &OcpQp<NX, NU>,
+    u0: &nalgebra::SVector<f64, NU>,
+    reference: &nalgebra::SVector<f64, NU>,
+) -> f64 {
+    (0..NU)
+        .map(|j| (u0[j] - reference[j]).abs() / (qp.u_hi[j] - qp.u_lo[j]).max(1e-9))
+        .fold(0.0, f64::max)
+}
+
+struct Oracle {
+    u: Vec<nalgebra::SVector<f64, NU>>,
+}
+
+/// u0 from Clarabel solving the four axis QPs separately. The split is exact, and Clarabel's
+/// relative tolerances then apply to each axis's own objective: on the whole QP the yaw axis
+/// contributes ~1e-9 of the objective and Clarabel leaves its torque off by up to ~3e-5 N m
+/// (with a higher objective than ours).
+fn per_axis_clarabel_u0(qp: &OcpQp<NX, NU>) -> Option<nalgebra::SVector<f64, NU>> {
+    let mut u0 = nalgebra::SVector::<f64, NU>::zeros();
+    let mut a4 = OcpQp::<4, 1>::zeros(0);
+    for axis in [AXIS_X, AXIS_Y] {
+        sub_qp(qp, &axis.0, axis.1, &mut a4);
+        let o = solve_clarabel(&a4);
+        if o.status != QpStatus::Solved {
+            return None;
+        }
+        u0[axis.1] = o.u[0][0];
+    }
+    let mut a2 = OcpQp::<2, 1>::zeros(0);
+    for axis in [AXIS_Z, AXIS_YAW] {
+        sub_qp(qp, &axis.0, axis.1, &mut a2);
+        let o = solve_clarabel(&a2);
+        if o.status != QpStatus::Solved {
+            return None;
+        }
+        u0[axis.1] = o.u[0][0];
+    }
+    Some(u0)
+}
+
+#[test]
+fn riccati_ipm_matches_clarabel_on_closed_loop_qps() {
+    let wind = Scenario::from_toml(NOMINAL_WIND, "nominal-wind").unwrap();
+    let train = Scenario::builtin("train").unwrap();
+    let mut qps = closed_loop_qps("heart", &wind, 2500, 4);
+    qps.extend(closed_loop_qps("eight", &train, 2500, 4));
+    assert!(qps.len() >= 1000, "{} QPs", qps.len());
+
+    let mut split = SplitIpm::new(IpmSettings::default());
+    let mut coupled = RiccatiIpm::<NX, NU>::default();
+    let (mut compared, mut worst_split, mut worst_coupled, mut worst_split_vs_coupled) =
+        (0, 0.0_f64, 0.0_f64, 0.0_f64);
+    for qp in &qps {
+        assert!(decouples(qp, 1e-12), "the hover QP must split");
+        let Some(oracle_u0) = per_axis_clarabel_u0(qp) else {
+            continue;
+        };
+        let oracle = Oracle { u: vec![oracle_u0] };
+        assert_eq!(split.solve(qp), QpStatus::Solved);
+        assert_eq!(coupled.solve(qp), QpStatus::Solved);
+        let es = scaled_u0_error(qp, &split.inputs()[0], &oracle.u[0]);
+        worst_split = worst_split.max(es);
+        worst_coupled = worst_coupled.max(scaled_u0_error(qp, &coupled.inputs()[0], &oracle.u[0]));
+        worst_split_vs_coupled = worst_split_vs_coupled.max(scaled_u0_error(
+            qp,
+            &split.inputs()[0],
+            &coupled.inputs()[0],
+        ));
+        compared += 1;
+    }
+    eprintln!(
+        "{compared} decoupled QPs: scaled |u0 - clarabel| split {worst_split:.2e}, coupled {worst_coupled:.2e}; split vs coupled {worst_split_vs_coupled:.2e}"
+    );
+    assert!(compared >= 1000, "only {compared} QPs solved by Clarabel");
+    assert!(worst_split <= 1e-4 && worst_coupled <= 1e-4 && worst_split_vs_coupled <= 1e-4);
+}
+
+#[test]
+fn coupled_qps_are_detected_and_match_clarabel() {
+    let train = Scenario::builtin("train").unwrap();
+    let qps = closed_loop_qps("heart", &train, 1000, 5);
+    let mut coupled = RiccatiIpm::<NX, NU>::default();
+    let (mut worst, mut worst_yaw, mut worst_objective) = (0.0_f64, 0.0_f64, f64::NEG_INFINITY);
+    let mut compared = 0;
+    for (k, qp) in qps.iter().enumerate() {
+        // couple the axes: a model linearized away from hover (yaw 0.3 rad rotates the
+        // attitude-to-acceleration map) and a cross weight
+        let mut qp = qp.clone();
+        let (s, c) = (0.3_f64.sin(), 0.3_f64.cos());
+        let (ax, ay) = (qp.A[(3, 7)], qp.A[(4, 6)]);
+        qp.A[(3, 7)] = ax * c;
+        qp.A[(3, 6)] = -ay * s;
+        qp.A[(4, 6)] = ay * c;
+        qp.A[(4, 7)] = ax * s;
+        if k % 2 == 0 {
+            qp.Q[(0, 1)] = 10.0;
+            qp.Q[(1, 0)] = 10.0;
+        }
+        assert!(!decouples(&qp, 1e-12));
+        let oracle = solve_clarabel(&qp);
+        if oracle.status != QpStatus::Solved {
+            continue;
+        }
+        assert_eq!(coupled.solve(&qp), QpStatus::Solved);
+        let mut ours = coupled.inputs()[0];
+        let mut theirs = oracle.u[0];
+        worst_yaw = worst_yaw.max((ours[3] - theirs[3]).abs() / (qp.u_hi[3] - qp.u_lo[3]));
+        // the yaw torque is compared through the objective (see per_axis_clarabel_u0)
+        ours[3] = 0.0;
+        theirs[3] = 0.0;
+        worst = worst.max(scaled_u0_error(&qp, &ours, &theirs));
+        let (f_ours, f_clarabel) = (
+            qp.objective(coupled.states(), coupled.inputs()),
+            qp.objective(&oracle.x, &oracle.u),
+        );
+        worst_objective = worst_objective.max((f_ours - f_clarabel) / f_clarabel.abs().max(1e-12));
+        compared += 1;
+    }
+    eprintln!(
+        "{compared} coupled QPs: scaled |u0 - clarabel| on δf, τx, τy {worst:.2e}, τz {worst_yaw:.2e}; objective (ours - clarabel)/clarabel at most {worst_objective:.2e}"
+    );
+    assert!(compared >= 150);
+    assert!(worst <= 1e-4);
+    assert!(worst_objective <= 1e-9);
+}
+
+#[test]
+fn tightened_sets_are_nonempty_over_the_test_range() {
+    let vehicle = Vehicle::hexacopter();
+    let cfg = RtmpcConfig::default();
+    let test = vehicle.test_ranges().as_array();
+    let (x_lo, x_hi) = vehicle.state_bounds().as_box();
+    let mut worst_state_margin = f64::INFINITY;
+    // every corner of the entries that change the design (mass, J, drag)
+    for corner in 0..64u32 {
+        let mut e = vehicle.nominal_params();
+        for (bit, idx) in [0usize, 1, 2, 3, 4, 5].iter().enumerate() {
+            e.set(*idx, test[*idx][((corner >> bit) & 1) as usize]);
+        }
+        let d = RtmpcDesign::new(&vehicle, &e, &cfg).expect("design");
+        for j in 0..NX {
+            if x_lo[j].is_finite() {
+                worst_state_margin =
+                    worst_state_margin.min((d.x_hi[j] - d.x_lo[j]) / (x_hi[j] - x_lo[j]));
+            }
+        }
+    }
+    eprintln!(
+        "X ⊖ Z keeps at least {:.1} % of X on every entry",
+        100.0 * worst_state_margin
+    );
+    assert!(worst_state_margin > 0.8);
+    // the input box around the equilibrium over random test-range vectors
+    let d = RtmpcDesign::new(&vehicle, &vehicle.nominal_params(), &cfg).unwrap();
+    let mut rng = seeded_rng(3, 0);
+    for _ in 0..2000 {
+        let mut a = [0.0; 13];
+        for (k, r) in test.iter().enumerate() {
+            a[k] = uniform(&mut rng, r[0], r[1]);
+        }
+        let e = EnvParams::from_array(a);
+        let b = InputBox::new(&vehicle, &e, &d.kz, &cfg);
+        for j in 0..NU {
+            assert!(
+                b.lo_tight[j] <= b.u_eq[j] && b.u_eq[j] <= b.hi_tight[j],
+                "{e:?} {b:?}"
+            );
+            assert!(b.hi_tight[j] - b.lo_tight[j] > 0.0);
+        }
+    }
+}
+
+#[test]
+fn infeasible_start_is_reported_and_the_fallback_acts() {
+    let vehicle = Vehicle::hexacopter();
+    let mut expert = Expert::new(&vehicle, &RtmpcConfig::default());
+    let e = vehicle.nominal_params();
+    // 10 m/s toward the wall at x = 4 m: outside X ⊕ Z, so x̌_0 has an empty box
+    let mut x = sama_sim::State::zeros();
+    x[0] = 3.9;
+    x[2] = 1.0;
+    x[3] = 10.0;
+    let window = Trajectory::heart().window(0.0);
+    let obs = Observation {
+        t: 0.0,
+        state: &x,
+        reference: &window,
+        privileged: Some(&e),
+    };
+    expert.core_mut().design(&e).expect("design"); // time the solve, not the design
+    let start = std::time::Instant::now();
+    let f = expert.act(&obs);
+    eprintln!(
+        "infeasible start handled in {:.1} µs",
+        start.elapsed().as_secs_f64() * 1e6
+    );
+    assert_eq!(expert.core().last_status(), Some(QpStatus::Infeasible));
+    assert_eq!(expert.stats().solver_failures, 1);
+    assert!(f.is_finite());
+    // the same QP: Clarabel agrees
+    assert_eq!(
+        solve_clarabel(expert.core().last_qp()).status,
+        QpStatus::Infeasible
+    );
+}
+
+#[test]
+fn expert_tracks_the_heart_under_wind_with_true_parameters() {
+    let vehicle = Vehicle::hexacopter();
+    let wind = Scenario::from_toml(NOMINAL_WIND, "nominal-wind").unwrap();
+    let mut expert = Expert::new(&vehicle, &RtmpcConfig::default());
+    let mut env = Environment::new(&wind, &vehicle, 0);
+    let config = EpisodeConfig {
+        record: false,
+        ..EpisodeConfig::default()
+    };
+    let ep = run_episode(
+        &vehicle,
+        &mut env,
+        &Trajectory::heart(),
+        &mut expert,
+        &config,
+    );
+    let s = ep.summary;
+    eprintln!(
+        "expert heart + nominal wind: APE {:.4} m, {} failures",
+        s.ape_m, s.solver_failures
+    );
+    // measured 0.0403 m (LQR: 0.14 m on the same scenario)
+    assert!(s.ape_m < 0.05);
+    assert_eq!(s.violations, 0);
+    assert_eq!(s.solver_failures, 0);
+}
+
+#[test]
+fn ukf_estimates_a_constant_wind_within_half_a_second() {
+    use sama_control::{RtmpcDo, UkfNoise};
+    let vehicle = Vehicle::hexacopter();
+    let calm_then_wind = r#"
+name = "constant-wind"
+[base]
+ranges = "train"
+switch_probability = 0.0
+initial = "nominal"
+[[regions]]
+normal = [0.0, 0.0, -1.0]
+offset_m = 100.0
+set = { fext_x = 0.0, fext_y = 6.0, fext_z = 0.0 }
+"#;
+    let scenario = Scenario::from_toml(calm_then_wind, "constant-wind").unwrap();
+    let mut c = RtmpcDo::new(&vehicle, &RtmpcConfig::default(), UkfNoise::default());
+    let mut env = Environment::new(&scenario, &vehicle, 0);
+    let config = EpisodeConfig {
+        duration_s: Some(0.5),
+        record: false,
+        ..EpisodeConfig::default()
+    };
+    let ep = run_episode(&vehicle, &mut env, &Trajectory::heart(), &mut c, &config);
+    let f = c.observer().force();
+    eprintln!(
+        "after 0.5 s: f_ext estimate {:.3?} N (true 6 N along y)",
+        f.as_slice()
+    );
+    assert!(matches!(ep.summary.end, sama_sim::EpisodeEnd::Completed));
+    assert!((f.y - 6.0).abs() < 0.6, "{f:?}");
+    assert!(f.x.abs() < 0.6 && f.z.abs() < 0.6, "{f:?}");
+}
+
+#[test]
+fn shipped_expert_config_equals_the_defaults_and_bad_fields_are_named() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/expert.toml"
+    ))
+    .unwrap();
+    assert_eq!(
+        RtmpcConfig::from_toml(&text, "expert.toml").unwrap(),
+        RtmpcConfig::default()
+    );
+    let err = RtmpcConfig::from_toml("horizon = 0", "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("bad.toml") && err.contains("horizon"), "{err}");
+    let err = RtmpcConfig::from_toml("r_diag = [1.0, 0.0, 1.0, 1.0]", "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("r_diag"), "{err}");
+}
