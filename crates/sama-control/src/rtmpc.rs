@@ -33,6 +33,7 @@ use crate::dare::{lqr, DareError};
 use crate::discretize::{zero_order_hold, zero_order_hold_disturbance, DiscreteModel};
 use crate::input::{rotor_thrusts, state_error, wrap_angle};
 use crate::linearize::{disturbance_input, hover_jacobian, NU, NW, NX};
+use crate::lqr::LqrWeights;
 use crate::oracle::solve_clarabel;
 use crate::qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
 use crate::split::{decouples, SplitIpm};
@@ -76,10 +77,9 @@ pub struct RtmpcConfig {
 impl Default for RtmpcConfig {
     fn default() -> Self {
         RtmpcConfig {
-            q_diag: [
-                1000.0, 1000.0, 1000.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
-            ],
-            r_diag: [1.0; NU],
+            // the LQR sweep's best weights (docs/control.md)
+            q_diag: LqrWeights::default().q_diag,
+            r_diag: LqrWeights::default().r_diag,
             ancillary_q_diag: [
                 100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
             ],
@@ -440,6 +440,7 @@ pub struct Rtmpc {
     coupled: RiccatiIpm<NX, NU>,
     qp: OcpQp<NX, NU>,
     plan: Option<Plan>,
+    spare_u: Vec<SVector<f64, NU>>,
     stats: RtmpcStats,
     last_status: Option<QpStatus>,
 }
@@ -457,6 +458,7 @@ impl Rtmpc {
             coupled: RiccatiIpm::new(settings),
             qp: OcpQp::zeros(n),
             plan: None,
+            spare_u: Vec::new(),
             stats: RtmpcStats::default(),
             last_status: None,
         }
@@ -568,41 +570,44 @@ impl Rtmpc {
         let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
         self.build_qp(x, window, e, &design, &input);
         self.stats.solves += 1;
-        let mut status = QpStatus::Infeasible;
-        let mut solved: Option<(State, Vec<SVector<f64, NU>>)> = None;
-        if !self.qp.has_empty_box() {
-            if decouples(&self.qp, 1e-12) {
-                self.stats.split_solves += 1;
-                status = self.split.solve(&self.qp);
-                self.stats.iterations += self.split.iterations();
-                if status == QpStatus::Solved {
-                    solved = Some((self.split.states()[0], self.split.inputs().to_vec()));
-                }
-            } else {
-                status = self.coupled.solve(&self.qp);
-                self.stats.iterations += self.coupled.iterations();
-                if status == QpStatus::Solved {
-                    solved = Some((self.coupled.states()[0], self.coupled.inputs().to_vec()));
-                }
-            }
-            if status != QpStatus::Solved {
-                self.stats.solver_failures += 1;
-                if status != QpStatus::Infeasible {
-                    let oracle = solve_clarabel(&self.qp);
-                    if oracle.status == QpStatus::Solved {
-                        self.stats.oracle_rescues += 1;
-                        solved = Some((oracle.x[0], oracle.u));
-                    }
-                }
-            }
+        // An empty box (the state outside X ⊕ Z) comes back as Infeasible before any iteration.
+        let (status, solved) = if decouples(&self.qp, 1e-12) {
+            self.stats.split_solves += 1;
+            let status = self.split.solve(&self.qp);
+            self.stats.iterations += self.split.iterations();
+            (status, (self.split.states(), self.split.inputs()))
+        } else {
+            let status = self.coupled.solve(&self.qp);
+            self.stats.iterations += self.coupled.iterations();
+            (status, (self.coupled.states(), self.coupled.inputs()))
+        };
+        // the new plan's inputs go into the spare buffer (no allocation per step); a failed solve
+        // leaves the previous plan in place for the fallback
+        let mut plan_u = std::mem::take(&mut self.spare_u);
+        plan_u.clear();
+        let mut x0 = None;
+        if status == QpStatus::Solved {
+            x0 = Some(solved.0[0]);
+            plan_u.extend_from_slice(solved.1);
         } else {
             self.stats.solver_failures += 1;
+            if status != QpStatus::Infeasible {
+                let oracle = solve_clarabel(&self.qp);
+                if oracle.status == QpStatus::Solved {
+                    self.stats.oracle_rescues += 1;
+                    x0 = Some(oracle.x[0]);
+                    plan_u.extend_from_slice(&oracle.u);
+                }
+            }
         }
         self.last_status = Some(status);
-        match solved {
-            Some((x0, u)) => {
+        match x0 {
+            Some(x0) => {
+                if let Some(old) = self.plan.take() {
+                    self.spare_u = old.u;
+                }
                 self.plan = Some(Plan {
-                    u,
+                    u: plan_u,
                     x_nom: x0,
                     age: 0,
                     design,
@@ -610,7 +615,10 @@ impl Rtmpc {
                 });
                 true
             }
-            None => false,
+            None => {
+                self.spare_u = plan_u;
+                false
+            }
         }
     }
 

@@ -111,17 +111,11 @@ impl DisturbanceUkf {
 
     /// The nominal e with the estimated force and torque: what `rtmpc-do` plans with.
     pub fn params(&self) -> EnvParams {
-        let mut e = self.nominal;
-        e.fext_x = self.s[12];
-        e.fext_y = self.s[13];
-        e.fext_z = self.s[14];
-        e.text_x = self.s[15];
-        e.text_y = self.s[16];
-        e.text_z = self.s[17];
-        e
+        self.params_of(&self.s)
     }
 
-    fn process(&self, s: &Vs, thrust_n: f64, torque: &Vector3<f64>) -> Vs {
+    /// The nominal e with the disturbance entries of the filter state `s`.
+    fn params_of(&self, s: &Vs) -> EnvParams {
         let mut e = self.nominal;
         e.fext_x = s[12];
         e.fext_y = s[13];
@@ -129,6 +123,11 @@ impl DisturbanceUkf {
         e.text_x = s[15];
         e.text_y = s[16];
         e.text_z = s[17];
+        e
+    }
+
+    fn process(&self, s: &Vs, thrust_n: f64, torque: &Vector3<f64>) -> Vs {
+        let e = self.params_of(s);
         let x: State = s.fixed_rows::<NX>(0).into_owned();
         let f = |x: &State| state_derivative(x, thrust_n, torque, &e);
         let h = DT_S;
