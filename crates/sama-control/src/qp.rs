@@ -145,7 +145,9 @@ impl QpStatus {
 pub struct IpmSettings {
     /// Iteration limit.
     pub max_iterations: usize,
-    /// Absolute tolerance on the stationarity, dynamics and bound residuals (∞-norm).
+    /// Tolerance on the stationarity, dynamics and bound residuals (∞-norm), relative to the
+    /// largest bound multiplier (at least 1): the residuals cannot fall below the round-off of
+    /// the terms that make them up.
     pub tol_residual: f64,
     /// Absolute tolerance on the mean complementarity μ = sᵀλ / m.
     pub tol_mu: f64,
@@ -585,10 +587,11 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             if !res.is_finite() || !mu.is_finite() {
                 return QpStatus::NumericalError;
             }
-            if res <= st.tol_residual && mu <= st.tol_mu {
+            let max_multiplier = self.max_multiplier();
+            if res <= st.tol_residual * max_multiplier.max(1.0) && mu <= st.tol_mu {
                 return QpStatus::Solved;
             }
-            if self.max_multiplier() > st.infeasible_multiplier {
+            if max_multiplier > st.infeasible_multiplier {
                 return QpStatus::Infeasible;
             }
             if !self.factorize(qp) {
@@ -623,7 +626,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
         }
         self.iterations = st.max_iterations;
         let (res, mu, _) = self.residuals(qp);
-        if res <= st.tol_residual && mu <= st.tol_mu {
+        if res <= st.tol_residual * self.max_multiplier().max(1.0) && mu <= st.tol_mu {
             QpStatus::Solved
         } else {
             QpStatus::MaxIterations

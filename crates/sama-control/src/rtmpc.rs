@@ -428,6 +428,67 @@ struct Plan {
     age: usize,
     design: Rc<RtmpcDesign>,
     input: InputBox,
+    frame: YawFrame,
+}
+
+/// The frame in which the hover model (eq. 10, linearized at ψ = 0) holds at the current
+/// heading ψ₀: world x–y rotated by −ψ₀, yaw measured from ψ₀. Roll and pitch (ZYX) are
+/// already relative to the heading, so only positions, velocities, the horizontal external
+/// force and the yaw change. Without it a yaw error turns the roll/pitch-to-acceleration map
+/// of the model away from the plant's (a drift to ±0.5 rad of yaw made the expert diverge in the
+/// test environment).
+#[derive(Debug, Clone, Copy)]
+struct YawFrame {
+    psi0: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl YawFrame {
+    fn new(psi0: f64) -> Self {
+        let (sin, cos) = psi0.sin_cos();
+        YawFrame { psi0, cos, sin }
+    }
+
+    fn rotate(&self, x: f64, y: f64) -> (f64, f64) {
+        (self.cos * x + self.sin * y, -self.sin * x + self.cos * y)
+    }
+
+    /// A world-frame state in this frame.
+    fn state(&self, x: &State) -> State {
+        let mut r = *x;
+        (r[0], r[1]) = self.rotate(x[0], x[1]);
+        (r[3], r[4]) = self.rotate(x[3], x[4]);
+        r[8] = wrap_angle(x[8] - self.psi0);
+        r
+    }
+
+    /// w_ext with the horizontal force in this frame.
+    fn w_ext(&self, e: &EnvParams) -> SVector<f64, NW> {
+        let (fx, fy) = self.rotate(e.fext_x, e.fext_y);
+        SVector::<f64, NW>::from([fx, fy, e.fext_z, e.text_x, e.text_y, e.text_z])
+    }
+
+    /// An axis-aligned box of this frame inside the world box [lo, hi] on the (x, y) pairs of
+    /// positions and velocities: centre rotated, half-widths scaled until the rotated box fits.
+    fn bounds(
+        &self,
+        lo: &SVector<f64, NX>,
+        hi: &SVector<f64, NX>,
+    ) -> (SVector<f64, NX>, SVector<f64, NX>) {
+        let (mut l, mut h) = (*lo, *hi);
+        let (c, s) = (self.cos.abs(), self.sin.abs());
+        for j in [0, 3] {
+            let (h1, h2) = (0.5 * (hi[j] - lo[j]), 0.5 * (hi[j + 1] - lo[j + 1]));
+            let (m1, m2) = self.rotate(0.5 * (hi[j] + lo[j]), 0.5 * (hi[j + 1] + lo[j + 1]));
+            let scale = (h1 / (c * h1 + s * h2))
+                .min(h2 / (s * h1 + c * h2))
+                .min(1.0);
+            (l[j], h[j]) = (m1 - scale * h1, m1 + scale * h1);
+            (l[j + 1], h[j + 1]) = (m2 - scale * h2, m2 + scale * h2);
+        }
+        (l, h)
+    }
 }
 
 /// The receding-horizon RTMPC, for any source of e (true: `expert`; estimated: `rtmpc-do`).
@@ -522,7 +583,7 @@ impl Rtmpc {
                 Ok(design) => {
                     if self.solve(x, window, e, design) {
                         let p = self.plan.as_ref().expect("solved");
-                        return p.u[0] + p.design.K * state_error(x, &p.x_nom);
+                        return p.u[0] + p.design.K * state_error(&p.frame.state(x), &p.x_nom);
                     }
                 }
                 Err(_) => {
@@ -538,12 +599,12 @@ impl Rtmpc {
             if k < p.u.len() {
                 let u_hold = p.u[k];
                 let d = &p.design;
-                let c = d.fine_G * w_ext(e);
+                let c = d.fine_G * p.frame.w_ext(e);
                 p.x_nom = d.fine.A * p.x_nom + d.fine.B * u_hold + c;
                 p.age += 1;
                 let k_now = (p.age as f64 * DT_S / self.cfg.dt_plan_s).floor() as usize;
                 let u_nom = p.u[k_now.min(p.u.len() - 1)];
-                let u = u_nom + d.K * state_error(x, &p.x_nom);
+                let u = u_nom + d.K * state_error(&p.frame.state(x), &p.x_nom);
                 let u = clamp(&u, &p.input.lo, &p.input.hi);
                 return u;
             }
@@ -555,7 +616,8 @@ impl Rtmpc {
             Err(_) => return SVector::zeros(),
         };
         let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
-        let u = input.u_eq + design.K * state_error(x, window.first());
+        let frame = YawFrame::new(x[8]);
+        let u = input.u_eq + design.K * state_error(&frame.state(x), &frame.state(window.first()));
         clamp(&u, &input.lo, &input.hi)
     }
 
@@ -568,7 +630,8 @@ impl Rtmpc {
         design: Rc<RtmpcDesign>,
     ) -> bool {
         let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
-        self.build_qp(x, window, e, &design, &input);
+        let frame = YawFrame::new(x[8]);
+        self.build_qp(&frame, x, window, e, &design, &input);
         self.stats.solves += 1;
         // An empty box (the state outside X ⊕ Z) comes back as Infeasible before any iteration.
         let (status, solved) = if decouples(&self.qp, 1e-12) {
@@ -612,6 +675,7 @@ impl Rtmpc {
                     age: 0,
                     design,
                     input,
+                    frame,
                 });
                 true
             }
@@ -622,9 +686,10 @@ impl Rtmpc {
         }
     }
 
-    /// The QP of eq. 3–5 at state `x`.
+    /// The QP of eq. 3–5 at state `x`, in the heading frame `frame`.
     fn build_qp(
         &mut self,
+        frame: &YawFrame,
         x: &State,
         window: &RefWindow,
         e: &EnvParams,
@@ -633,19 +698,19 @@ impl Rtmpc {
     ) {
         let n = self.cfg.horizon;
         let qp = &mut self.qp;
+        let w_ext = frame.w_ext(e);
         qp.A = d.plan.A;
         qp.B = d.plan.B;
-        qp.c = d.plan_G * w_ext(e);
+        qp.c = d.plan_G * w_ext;
         qp.Q = d.Q;
         qp.R = d.R;
         qp.P = d.P;
         qp.u_ref = input.u_eq;
         let dt = self.cfg.dt_plan_s;
         let drag = e.cdv / e.mass;
-        let yaw_ref = x[8] - wrap_angle(x[8]); // the yaw target 0, unwrapped near x
+        let w = window.points.map(|p| frame.state(&p));
         qp.x_ref.resize(n + 1, SVector::zeros());
         for i in 0..=n {
-            let w = &window.points;
             let k = i.min(w.len() - 1);
             let mut r = w[k];
             if i >= w.len() {
@@ -664,33 +729,19 @@ impl Rtmpc {
             let ax = (w[kb][3] - w[ka][3]) / dt;
             let ay = (w[kb][4] - w[ka][4]) / dt;
             // tilt that produces it on the hover model with drag and the known force
-            r[7] = (ax + drag * r[3] - e.fext_x / e.mass) / GRAVITY;
-            r[6] = -(ay + drag * r[4] - e.fext_y / e.mass) / GRAVITY;
-            r[8] = yaw_ref;
+            r[7] = (ax + drag * r[3] - w_ext[0] / e.mass) / GRAVITY;
+            r[6] = -(ay + drag * r[4] - w_ext[1] / e.mass) / GRAVITY;
             qp.x_ref[i] = r;
         }
-        qp.x_lo = d.x_lo;
-        qp.x_hi = d.x_hi;
+        (qp.x_lo, qp.x_hi) = frame.bounds(&d.x_lo, &d.x_hi);
+        let xf = frame.state(x);
         for j in 0..NX {
-            let (lo, hi) = if j == 8 {
-                (x[j] - d.tube[j], x[j] + d.tube[j])
-            } else {
-                (
-                    (x[j] - d.tube[j]).max(d.x_lo[j]),
-                    (x[j] + d.tube[j]).min(d.x_hi[j]),
-                )
-            };
-            qp.x0_lo[j] = lo;
-            qp.x0_hi[j] = hi;
+            qp.x0_lo[j] = (xf[j] - d.tube[j]).max(qp.x_lo[j]);
+            qp.x0_hi[j] = (xf[j] + d.tube[j]).min(qp.x_hi[j]);
         }
         qp.u_lo = input.lo_tight;
         qp.u_hi = input.hi_tight;
     }
-}
-
-/// w_ext = (f_ext (world), τ_ext (body)) of e.
-fn w_ext(e: &EnvParams) -> SVector<f64, NW> {
-    SVector::<f64, NW>::from([e.fext_x, e.fext_y, e.fext_z, e.text_x, e.text_y, e.text_z])
 }
 
 fn clamp(u: &SVector<f64, NU>, lo: &SVector<f64, NU>, hi: &SVector<f64, NU>) -> SVector<f64, NU> {

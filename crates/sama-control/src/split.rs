@@ -135,6 +135,9 @@ impl SplitIpm {
     /// Solves `qp`, which must [`decouple`](decouples); the status is the worst of the four.
     pub fn solve(&mut self, qp: &OcpQp<NX, NU>) -> QpStatus {
         let n = qp.horizon();
+        if n == 0 || qp.has_empty_box() {
+            return QpStatus::Infeasible; // before solving the axes that are fine
+        }
         sub_qp(qp, &AXIS_X.0, AXIS_X.1, &mut self.qx);
         sub_qp(qp, &AXIS_Y.0, AXIS_Y.1, &mut self.qy);
         sub_qp(qp, &AXIS_Z.0, AXIS_Z.1, &mut self.qz);
