@@ -163,7 +163,7 @@ impl Default for IpmSettings {
             max_iterations: 50,
             tol_residual: 1e-10,
             tol_mu: 1e-14,
-            step_fraction: 0.995,
+            step_fraction: 0.9999,
             infeasible_multiplier: 1e12,
         }
     }
@@ -181,12 +181,17 @@ enum Rhs {
 }
 
 /// Slacks, multipliers and their steps of the two-sided box of one vector variable y:
-/// y − lo = s_l ≥ 0, hi − y = s_u ≥ 0 with multipliers λ_l, λ_u ≥ 0. Entries with an infinite
-/// bound are masked out (s = 1, λ = 0, no contribution).
+/// y − lo = s_l ≥ 0, hi − y = s_u ≥ 0 with multipliers λ_l, λ_u ≥ 0. An entry with an infinite
+/// bound is masked out: its mask is 0, its slack stays 1 and its multiplier 0, so every formula
+/// below gives it no contribution without a branch.
 #[derive(Debug, Clone, Copy)]
 struct BoxDual<const D: usize> {
-    on_l: [bool; D],
-    on_u: [bool; D],
+    /// 1 where the bound is finite, else 0.
+    m_l: SVector<f64, D>,
+    m_u: SVector<f64, D>,
+    /// The bounds with infinite entries replaced by 0.
+    lo: SVector<f64, D>,
+    hi: SVector<f64, D>,
     s_l: SVector<f64, D>,
     s_u: SVector<f64, D>,
     l_l: SVector<f64, D>,
@@ -208,8 +213,10 @@ impl<const D: usize> BoxDual<D> {
     fn new() -> Self {
         let z = SVector::<f64, D>::zeros();
         BoxDual {
-            on_l: [false; D],
-            on_u: [false; D],
+            m_l: z,
+            m_u: z,
+            lo: z,
+            hi: z,
             s_l: z,
             s_u: z,
             l_l: z,
@@ -225,40 +232,39 @@ impl<const D: usize> BoxDual<D> {
         }
     }
 
-    /// Starting slacks and multipliers for the primal point y.
+    /// Starting slacks and multipliers for the primal point y (inside the box).
     fn init(&mut self, y: &SVector<f64, D>, lo: &SVector<f64, D>, hi: &SVector<f64, D>) {
         const MIN_SLACK: f64 = 1e-1;
+        let finite = |v: f64| if v.is_finite() { 1.0 } else { 0.0 };
+        self.m_l = lo.map(finite);
+        self.m_u = hi.map(finite);
+        self.lo = lo.map(|v| if v.is_finite() { v } else { 0.0 });
+        self.hi = hi.map(|v| if v.is_finite() { v } else { 0.0 });
         for j in 0..D {
-            self.on_l[j] = lo[j].is_finite();
-            self.on_u[j] = hi[j].is_finite();
-            let (sl, su) = if self.on_l[j] && self.on_u[j] {
-                // keep the start strictly inside, at most half-way across
-                let w = 0.5 * (hi[j] - lo[j]);
-                let floor = MIN_SLACK.min(0.5 * w).max(1e-8);
-                ((y[j] - lo[j]).max(floor), (hi[j] - y[j]).max(floor))
+            // keep the start strictly inside, at most half-way across a two-sided box
+            let floor = if self.m_l[j] * self.m_u[j] > 0.0 {
+                MIN_SLACK.min(0.25 * (hi[j] - lo[j])).max(1e-8)
             } else {
-                ((y[j] - lo[j]).max(MIN_SLACK), (hi[j] - y[j]).max(MIN_SLACK))
+                MIN_SLACK
             };
-            self.s_l[j] = if self.on_l[j] { sl } else { 1.0 };
-            self.s_u[j] = if self.on_u[j] { su } else { 1.0 };
-            self.l_l[j] = if self.on_l[j] { 1.0 } else { 0.0 };
-            self.l_u[j] = if self.on_u[j] { 1.0 } else { 0.0 };
+            self.s_l[j] = if self.m_l[j] > 0.0 {
+                (y[j] - lo[j]).max(floor)
+            } else {
+                1.0
+            };
+            self.s_u[j] = if self.m_u[j] > 0.0 {
+                (hi[j] - y[j]).max(floor)
+            } else {
+                1.0
+            };
         }
+        self.l_l = self.m_l;
+        self.l_u = self.m_u;
     }
 
-    fn residuals(&mut self, y: &SVector<f64, D>, lo: &SVector<f64, D>, hi: &SVector<f64, D>) {
-        for j in 0..D {
-            self.r_l[j] = if self.on_l[j] {
-                y[j] - lo[j] - self.s_l[j]
-            } else {
-                0.0
-            };
-            self.r_u[j] = if self.on_u[j] {
-                hi[j] - y[j] - self.s_u[j]
-            } else {
-                0.0
-            };
-        }
+    fn residuals(&mut self, y: &SVector<f64, D>) {
+        self.r_l = (y - self.lo - self.s_l).component_mul(&self.m_l);
+        self.r_u = (self.hi - y - self.s_u).component_mul(&self.m_u);
     }
 
     /// λ_u − λ_l: the bound multipliers' part of the stationarity residual.
@@ -275,20 +281,14 @@ impl<const D: usize> BoxDual<D> {
         self.r_l.amax().max(self.r_u.amax())
     }
 
-    fn complementarity(&self) -> (f64, usize) {
-        let mut sum = 0.0;
-        let mut count = 0;
-        for j in 0..D {
-            if self.on_l[j] {
-                sum += self.s_l[j] * self.l_l[j];
-                count += 1;
-            }
-            if self.on_u[j] {
-                sum += self.s_u[j] * self.l_u[j];
-                count += 1;
-            }
-        }
-        (sum, count)
+    /// Σ s∘λ over the active entries (masked entries have λ = 0).
+    fn complementarity(&self) -> f64 {
+        self.s_l.dot(&self.l_l) + self.s_u.dot(&self.l_u)
+    }
+
+    /// The number of finite bounds.
+    fn count(&self) -> usize {
+        (self.m_l.sum() + self.m_u.sum()) as usize
     }
 
     fn max_multiplier(&self) -> f64 {
@@ -298,82 +298,50 @@ impl<const D: usize> BoxDual<D> {
     /// Sets the complementarity right-hand side r_c of the next direction.
     fn set_rc(&mut self, rhs: Rhs) {
         let (sigma_mu, second_order) = match rhs {
-            Rhs::Affine => (0.0, false),
-            Rhs::Corrector(sm) => (sm, true),
-            Rhs::Centering(sm) => (sm, false),
+            Rhs::Affine => (0.0, 0.0),
+            Rhs::Corrector(sm) => (sm, 1.0),
+            Rhs::Centering(sm) => (sm, 0.0),
         };
-        for j in 0..D {
-            self.rc_l[j] = if self.on_l[j] {
-                let mut r = self.s_l[j] * self.l_l[j] - sigma_mu;
-                if second_order {
-                    r += self.ds_l[j] * self.dl_l[j];
-                }
-                r
-            } else {
-                0.0
-            };
-            self.rc_u[j] = if self.on_u[j] {
-                let mut r = self.s_u[j] * self.l_u[j] - sigma_mu;
-                if second_order {
-                    r += self.ds_u[j] * self.dl_u[j];
-                }
-                r
-            } else {
-                0.0
-            };
-        }
+        let rc = |s: &SVector<f64, D>,
+                  l: &SVector<f64, D>,
+                  ds: &SVector<f64, D>,
+                  dl: &SVector<f64, D>,
+                  m: &SVector<f64, D>| {
+            (s.component_mul(l) + ds.component_mul(dl) * second_order)
+                .add_scalar(-sigma_mu)
+                .component_mul(m)
+        };
+        self.rc_l = rc(&self.s_l, &self.l_l, &self.ds_l, &self.dl_l, &self.m_l);
+        self.rc_u = rc(&self.s_u, &self.l_u, &self.ds_u, &self.dl_u, &self.m_u);
     }
 
     /// The boxes' part of the reduced gradient:
     /// (r_cl + λ_l r_sl)/s_l − (r_cu + λ_u r_su)/s_u.
     fn gradient_term(&self) -> SVector<f64, D> {
-        let mut g = SVector::<f64, D>::zeros();
-        for j in 0..D {
-            if self.on_l[j] {
-                g[j] += (self.rc_l[j] + self.l_l[j] * self.r_l[j]) / self.s_l[j];
-            }
-            if self.on_u[j] {
-                g[j] -= (self.rc_u[j] + self.l_u[j] * self.r_u[j]) / self.s_u[j];
-            }
-        }
-        g
+        (self.rc_l + self.l_l.component_mul(&self.r_l)).component_div(&self.s_l)
+            - (self.rc_u + self.l_u.component_mul(&self.r_u)).component_div(&self.s_u)
     }
 
     /// Slack and multiplier steps from the primal step Δy.
     fn recover(&mut self, dy: &SVector<f64, D>) {
-        for j in 0..D {
-            if self.on_l[j] {
-                self.ds_l[j] = dy[j] + self.r_l[j];
-                self.dl_l[j] = (-self.rc_l[j] - self.l_l[j] * self.ds_l[j]) / self.s_l[j];
-            } else {
-                self.ds_l[j] = 0.0;
-                self.dl_l[j] = 0.0;
-            }
-            if self.on_u[j] {
-                self.ds_u[j] = self.r_u[j] - dy[j];
-                self.dl_u[j] = (-self.rc_u[j] - self.l_u[j] * self.ds_u[j]) / self.s_u[j];
-            } else {
-                self.ds_u[j] = 0.0;
-                self.dl_u[j] = 0.0;
-            }
-        }
+        self.ds_l = (dy + self.r_l).component_mul(&self.m_l);
+        self.ds_u = (self.r_u - dy).component_mul(&self.m_u);
+        self.dl_l = (-self.rc_l - self.l_l.component_mul(&self.ds_l)).component_div(&self.s_l);
+        self.dl_u = (-self.rc_u - self.l_u.component_mul(&self.ds_u)).component_div(&self.s_u);
     }
 
-    /// The largest α ≤ `alpha` that keeps s + αΔs ≥ 0 and λ + αΔλ ≥ 0.
+    /// The largest α ≤ `alpha` that keeps s + αΔs ≥ 0 and λ + αΔλ ≥ 0 (masked steps are 0).
     fn max_step(&self, mut alpha: f64) -> f64 {
-        let mut limit = |v: f64, dv: f64| {
-            if dv < 0.0 {
-                alpha = alpha.min(-v / dv);
-            }
-        };
-        for j in 0..D {
-            if self.on_l[j] {
-                limit(self.s_l[j], self.ds_l[j]);
-                limit(self.l_l[j], self.dl_l[j]);
-            }
-            if self.on_u[j] {
-                limit(self.s_u[j], self.ds_u[j]);
-                limit(self.l_u[j], self.dl_u[j]);
+        for (v, dv) in [
+            (&self.s_l, &self.ds_l),
+            (&self.s_u, &self.ds_u),
+            (&self.l_l, &self.dl_l),
+            (&self.l_u, &self.dl_u),
+        ] {
+            for j in 0..D {
+                if dv[j] < 0.0 {
+                    alpha = alpha.min(-v[j] / dv[j]);
+                }
             }
         }
         alpha
@@ -381,29 +349,15 @@ impl<const D: usize> BoxDual<D> {
 
     /// Σ (s + αΔs)(λ + αΔλ) over the active entries.
     fn trial_complementarity(&self, alpha: f64) -> f64 {
-        let mut sum = 0.0;
-        for j in 0..D {
-            if self.on_l[j] {
-                sum += (self.s_l[j] + alpha * self.ds_l[j]) * (self.l_l[j] + alpha * self.dl_l[j]);
-            }
-            if self.on_u[j] {
-                sum += (self.s_u[j] + alpha * self.ds_u[j]) * (self.l_u[j] + alpha * self.dl_u[j]);
-            }
-        }
-        sum
+        (self.s_l + self.ds_l * alpha).dot(&(self.l_l + self.dl_l * alpha))
+            + (self.s_u + self.ds_u * alpha).dot(&(self.l_u + self.dl_u * alpha))
     }
 
     fn apply(&mut self, alpha: f64) {
-        for j in 0..D {
-            if self.on_l[j] {
-                self.s_l[j] += alpha * self.ds_l[j];
-                self.l_l[j] += alpha * self.dl_l[j];
-            }
-            if self.on_u[j] {
-                self.s_u[j] += alpha * self.ds_u[j];
-                self.l_u[j] += alpha * self.dl_u[j];
-            }
-        }
+        self.s_l += self.ds_l * alpha;
+        self.s_u += self.ds_u * alpha;
+        self.l_l += self.dl_l * alpha;
+        self.l_u += self.dl_u * alpha;
     }
 }
 
@@ -429,7 +383,9 @@ pub struct RiccatiIpm<const NX: usize, const NU: usize> {
     Pm: Vec<SMatrix<f64, NX, NX>>,
     S: Vec<SMatrix<f64, NU, NX>>,
     K: Vec<SMatrix<f64, NU, NX>>,
-    Rbar: Vec<Option<Cholesky<f64, Const<NU>>>>,
+    /// R̄_i⁻¹ (from its Cholesky factor): applied once in the factorization and once per
+    /// direction, a small matrix-vector product is cheaper than two triangular solves.
+    Rbar_inv: Vec<SMatrix<f64, NU, NU>>,
     P0: Option<Cholesky<f64, Const<NX>>>,
     p: Vec<SVector<f64, NX>>,
     dx: Vec<SVector<f64, NX>>,
@@ -464,7 +420,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             Pm: Vec::new(),
             S: Vec::new(),
             K: Vec::new(),
-            Rbar: Vec::new(),
+            Rbar_inv: Vec::new(),
             P0: None,
             p: Vec::new(),
             dx: Vec::new(),
@@ -495,7 +451,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
         self.Pm = vec![SMatrix::zeros(); n + 1];
         self.S = vec![SMatrix::zeros(); n];
         self.K = vec![SMatrix::zeros(); n];
-        self.Rbar = vec![None; n];
+        self.Rbar_inv = vec![SMatrix::zeros(); n];
         self.p = vec![zx; n + 1];
         self.dx = vec![zx; n + 1];
         self.du = vec![zu; n];
@@ -638,7 +594,6 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
         let n = self.n;
         let mut res = 0.0_f64;
         for i in 0..=n {
-            let (lo, hi) = qp.x_bounds(i);
             let W = if i == n { &qp.P } else { &qp.Q };
             let mut r = W * (self.x[i] - qp.x_ref[i]) + self.bx[i].multiplier_term();
             if i < n {
@@ -651,7 +606,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             }
             self.rx[i] = r;
             res = res.max(r.amax());
-            self.bx[i].residuals(&self.x[i], lo, hi);
+            self.bx[i].residuals(&self.x[i]);
             res = res.max(self.bx[i].max_residual());
         }
         for i in 0..n {
@@ -660,19 +615,17 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
                 + self.bu[i].multiplier_term();
             self.ru[i] = r;
             res = res.max(r.amax());
-            self.bu[i].residuals(&self.u[i], &qp.u_lo, &qp.u_hi);
+            self.bu[i].residuals(&self.u[i]);
             res = res.max(self.bu[i].max_residual());
         }
         let (mut sum, mut m) = (0.0, 0);
         for b in &self.bx {
-            let (s, c) = b.complementarity();
-            sum += s;
-            m += c;
+            sum += b.complementarity();
+            m += b.count();
         }
         for b in &self.bu {
-            let (s, c) = b.complementarity();
-            sum += s;
-            m += c;
+            sum += b.complementarity();
+            m += b.count();
         }
         let mu = if m > 0 { sum / m as f64 } else { 0.0 };
         (res, mu, m)
@@ -708,13 +661,14 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
             let Some(chol) = Cholesky::new(Rbar) else {
                 return false;
             };
-            let K = -chol.solve(&S);
+            let Rbar_inv = chol.inverse();
+            let K = -(Rbar_inv * S);
             let mut Pi = qp.Q + SMatrix::from_diagonal(&self.bx[i].sigma()) + At * P1 * qp.A;
             Pi += S.transpose() * K;
             self.Pm[i] = (Pi + Pi.transpose()) * 0.5;
             self.S[i] = S;
             self.K[i] = K;
-            self.Rbar[i] = Some(chol);
+            self.Rbar_inv[i] = Rbar_inv;
         }
         self.P0 = Cholesky::new(self.Pm[0]);
         self.P0.is_some()
@@ -746,8 +700,7 @@ impl<const NX: usize, const NU: usize> RiccatiIpm<NX, NU> {
         for i in (0..n).rev() {
             let Pc = self.Pm[i + 1] * self.re[i + 1] + self.p[i + 1];
             let rbar = self.gu[i] + Bt * Pc;
-            let chol = self.Rbar[i].as_ref().expect("factorized");
-            let k = -chol.solve(&rbar);
+            let k = -(self.Rbar_inv[i] * rbar);
             self.du[i] = k; // the feed-forward k_i, replaced by the full step below
             self.p[i] = self.gx[i] + At * Pc + self.S[i].transpose() * k;
         }
