@@ -21,7 +21,7 @@ use crate::output::{atomic_write, rows, rows_dyn};
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// Controller: lqr, expert, rtmpc-do.
+    /// Controller: lqr, expert, rtmpc-do, sama-true-z, sa (the last two with --run).
     #[arg(long, default_value = "lqr")]
     controller: String,
     /// Trajectory: heart, eight, or a CSV file t,px,py,pz[,vx,vy,vz].
@@ -73,8 +73,8 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
-    let mut controller = controllers::build(&args.controller, &vehicle, &expert)?;
-    let _ = &args.run; // read by learned controllers
+    let mut controller =
+        controllers::build(&args.controller, &vehicle, &expert, args.run.as_deref())?;
 
     let config = EpisodeConfig {
         record: args.out.is_some(),
@@ -288,7 +288,6 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
-    let _ = &args.run; // read by learned controllers
     let mut rows_out = Vec::new();
     for name in args
         .controllers
@@ -296,7 +295,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         .map(str::trim)
         .filter(|s| !s.is_empty())
     {
-        let mut controller = controllers::build(name, &vehicle, &expert)?;
+        let mut controller = controllers::build(name, &vehicle, &expert, args.run.as_deref())?;
         let mut timed = Timed {
             inner: controller.as_mut(),
             samples_s: Vec::with_capacity(5000),

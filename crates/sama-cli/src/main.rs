@@ -7,6 +7,7 @@
 mod commands;
 mod controllers;
 mod output;
+mod train;
 
 use std::process::ExitCode;
 
@@ -26,6 +27,8 @@ enum Command {
     Simulate(commands::SimulateArgs),
     /// Print the hover model, LQR design and allocation for a parameter vector.
     Inspect(commands::InspectArgs),
+    /// Train a policy: Phase 1 (DAgger with tube-guided augmentation) into a run directory.
+    Train(train::TrainArgs),
     /// Time each controller's action over one 10 s episode (paper Table III).
     Bench(commands::BenchArgs),
 }
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => commands::simulate(&args),
         Command::Inspect(args) => commands::inspect(&args),
         Command::Bench(args) => commands::bench(&args),
+        Command::Train(args) => train::train(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,28 +3,15 @@
 use std::io::Write;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use nalgebra::{Const, Matrix, Storage};
 
-/// Writes a file atomically: into `<path>.tmp` first, then renamed over `path`, so a reader
-/// never sees half a file and a kill leaves the old one intact.
+/// Writes a file atomically (see [`sama_sim::io::atomic_write`]).
 pub fn atomic_write(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp);
-    let file =
-        std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    write(&mut w)
-        .and_then(|_| w.flush())
-        .with_context(|| format!("{}: cannot write", tmp.display()))?;
-    drop(w);
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
-    Ok(())
+    sama_sim::io::atomic_write(path, write).map_err(anyhow::Error::msg)
 }
 
 /// A matrix as a row-major array of rows.

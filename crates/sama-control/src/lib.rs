@@ -28,5 +28,7 @@ pub use discretize::{expm, zero_order_hold, zero_order_hold_disturbance, Discret
 pub use linearize::{disturbance_input, hover_jacobian, ContinuousModel, NU, NW, NX};
 pub use lqr::{Lqr, LqrDesign, LqrWeights};
 pub use qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
-pub use rtmpc::{DesignError, Expert, InputBox, Rtmpc, RtmpcConfig, RtmpcDesign, RtmpcStats};
+pub use rtmpc::{
+    DesignError, Expert, InputBox, Rtmpc, RtmpcConfig, RtmpcDesign, RtmpcStats, TubeView,
+};
 pub use ukf::{DisturbanceUkf, RtmpcDo, UkfNoise};

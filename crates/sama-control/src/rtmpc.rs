@@ -431,6 +431,29 @@ struct Plan {
     frame: YawFrame,
 }
 
+/// The tube x̌₀* ⊕ Z around a fresh plan and its ancillary law: what tube-guided data
+/// augmentation samples (paper §IV-B, eq. 11).
+#[derive(Debug, Clone, Copy)]
+pub struct TubeView<'a> {
+    plan: &'a Plan,
+}
+
+impl TubeView<'_> {
+    /// The half-widths z of Z (heading frame of the plan: x–y and yaw relative to the heading
+    /// at the solve).
+    pub fn half_widths(&self) -> &State {
+        &self.plan.design.tube
+    }
+
+    /// The state x⁺ = x̌₀* + δ (δ ∈ Z, heading frame) in the world frame, and the ancillary
+    /// input u⁺ = ǔ₀* + K (x⁺ − x̌₀*) = ǔ₀* + K δ of eq. 2, unclipped as the expert applies it.
+    pub fn sample(&self, delta: &State) -> (State, SVector<f64, NU>) {
+        let p = self.plan;
+        let x_plus = p.frame.to_world(&(p.x_nom + delta));
+        (x_plus, p.u[0] + p.design.K * delta)
+    }
+}
+
 /// The frame in which the hover model (eq. 10, linearized at ψ = 0) holds at the current
 /// heading ψ₀: world x–y rotated by −ψ₀, yaw measured from ψ₀. Roll and pitch (ZYX) are
 /// already relative to the heading, so only positions, velocities, the horizontal external
@@ -452,6 +475,16 @@ impl YawFrame {
 
     fn rotate(&self, x: f64, y: f64) -> (f64, f64) {
         (self.cos * x + self.sin * y, -self.sin * x + self.cos * y)
+    }
+
+    /// A state of this frame back in the world frame (the inverse of [`YawFrame::state`]).
+    fn to_world(&self, x: &State) -> State {
+        let unrotate = |a: f64, b: f64| (self.cos * a - self.sin * b, self.sin * a + self.cos * b);
+        let mut r = *x;
+        (r[0], r[1]) = unrotate(x[0], x[1]);
+        (r[3], r[4]) = unrotate(x[3], x[4]);
+        r[8] = wrap_angle(x[8] + self.psi0);
+        r
     }
 
     /// A world-frame state in this frame.
@@ -543,6 +576,15 @@ impl Rtmpc {
     /// Status of the last solve attempt (None before the first).
     pub fn last_status(&self) -> Option<QpStatus> {
         self.last_status
+    }
+
+    /// The tube around the plan of the solve made at the last [`Rtmpc::control`] call, if that
+    /// call solved (None after a fallback step or between re-solves).
+    pub fn fresh_tube(&self) -> Option<TubeView<'_>> {
+        self.plan
+            .as_ref()
+            .filter(|p| p.age == 0)
+            .map(|plan| TubeView { plan })
     }
 
     /// Clears plan, warm starts and counters (keeps the design cache: designs depend only on e).
@@ -778,6 +820,28 @@ impl Expert {
     /// Mutable access to the RTMPC inside.
     pub fn core_mut(&mut self) -> &mut Rtmpc {
         &mut self.core
+    }
+}
+
+impl Expert {
+    /// Tube-guided samples around the plan of the last action (paper §IV-B): for each δ ∈ Z in
+    /// `deltas`, the state x⁺ = x̌₀* + δ (world frame) and the expert's rotor thrusts there,
+    /// u⁺ = ǔ₀* + K δ mapped with the true allocation (arm) and mass of `e` at the tilt of
+    /// x⁺. None if the last action did not come from a fresh solve (fallback).
+    pub fn tube_labels(
+        &self,
+        e: &EnvParams,
+        deltas: impl Iterator<Item = State>,
+    ) -> Option<Vec<(State, RotorThrusts)>> {
+        let tube = self.core.fresh_tube()?;
+        Some(
+            deltas
+                .map(|d| {
+                    let (x, u) = tube.sample(&d);
+                    (x, rotor_thrusts(&self.core.vehicle, e, &x, &u))
+                })
+                .collect(),
+        )
     }
 }
 

@@ -16,6 +16,7 @@ pub mod controller;
 pub mod dynamics;
 pub mod episode;
 pub mod error;
+pub mod io;
 pub mod params;
 pub mod process;
 pub mod scenario;

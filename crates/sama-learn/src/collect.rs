@@ -1,0 +1,264 @@
+//! Demonstrations (paper §IV-B, §V-A Phase 1) and the evaluation of a policy.
+//!
+//! One demonstration is a 10 s episode in the training environment. At 20 Hz (every 25th
+//! control step) the expert labels the visited state; with β = 1 the expert also flies, with
+//! β = 0 the student flies (DAgger). With tube-guided augmentation each labelled step also adds
+//! N_samples states x⁺ drawn uniformly from x̌₀* ⊕ Z, labelled u⁺ = ǔ₀* + K (x⁺ − x̌₀*) (eq. 2)
+//! and mapped to rotor thrusts with the true allocation.
+//!
+//! Demonstrations run in parallel (rayon); each has its own seeds, so the parallel result
+//! equals the serial one.
+
+use std::sync::Arc;
+
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use sama_control::{Expert, RtmpcConfig};
+use sama_sim::process::{seeded_rng, uniform};
+use sama_sim::{
+    run_episode, Access, Controller, ControllerStats, Environment, EpisodeConfig, EpisodeEnd,
+    EpisodeSummary, Observation, RotorThrusts, Scenario, State, Trajectory, Vehicle,
+};
+
+use crate::data::Dataset;
+use crate::policy::PolicyController;
+use crate::weights::PolicyWeights;
+
+/// Expert labels per second (paper: 20 Hz, 200 per 10 s demonstration).
+pub const LABEL_HZ: f64 = 20.0;
+
+/// What every demonstration of a run shares.
+#[derive(Debug, Clone, Copy)]
+pub struct CollectSetup<'a> {
+    /// The vehicle.
+    pub vehicle: &'a Vehicle,
+    /// The expert's configuration.
+    pub expert: &'a RtmpcConfig,
+    /// The environment demonstrations are collected in (`train`).
+    pub scenario: &'a Scenario,
+    /// The trajectory.
+    pub trajectory: &'a Trajectory,
+}
+
+/// One demonstration to collect.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Demo {
+    /// Seed of its environment realization and of its tube samples.
+    pub seed: u64,
+    /// β = 1 (the expert flies) or β = 0 (the student flies).
+    pub expert_flies: bool,
+    /// Tube samples per labelled step (0: no augmentation).
+    pub n_augment: usize,
+}
+
+/// What a demonstration gave.
+#[derive(Debug, Clone)]
+pub struct DemoResult {
+    /// Its samples.
+    pub data: Dataset,
+    /// The episode flown.
+    pub summary: EpisodeSummary,
+    /// Labelled steps.
+    pub labels: usize,
+    /// Labelled steps whose expert call fell back (no fresh tube, so no augmentation there).
+    pub fallback_labels: usize,
+}
+
+/// The labelling controller: flies the expert or the student and records the expert's labels.
+/// It is privileged because the expert is; the student sees e only if it is privileged itself.
+struct Labeler {
+    expert: Expert,
+    student: Option<PolicyController>,
+    label_every: usize,
+    step: usize,
+    n_augment: usize,
+    rng: ChaCha8Rng,
+    data: Dataset,
+    labels: usize,
+    fallback_labels: usize,
+    vehicle: Vehicle,
+}
+
+impl Controller for Labeler {
+    fn name(&self) -> &str {
+        "dagger-labeler"
+    }
+
+    fn access(&self) -> Access {
+        Access::Privileged
+    }
+
+    fn reset(&mut self) {
+        self.expert.reset();
+        if let Some(s) = &mut self.student {
+            s.reset();
+        }
+        self.step = 0;
+    }
+
+    fn act(&mut self, obs: &Observation) -> RotorThrusts {
+        let labelled = self.step % self.label_every == 0;
+        self.step += 1;
+        let expert_action = (self.student.is_none() || labelled).then(|| self.expert.act(obs));
+        if labelled {
+            let e = obs.privileged.expect("the labeler is privileged");
+            let a = self
+                .vehicle
+                .clip(expert_action.expect("computed when labelled"));
+            self.data.push_context(obs.reference, e);
+            self.data.push_sample(obs.state, &a);
+            self.labels += 1;
+            if self.n_augment > 0 {
+                let rng = &mut self.rng;
+                let (n, z) = match self.expert.core().fresh_tube() {
+                    Some(t) => (self.n_augment, *t.half_widths()),
+                    None => (0, State::zeros()),
+                };
+                let deltas = (0..n).map(|_| State::from_fn(|j, _| uniform(rng, -z[j], z[j])));
+                match self.expert.tube_labels(e, deltas) {
+                    Some(samples) => {
+                        for (x, a) in samples {
+                            self.data.push_sample(&x, &self.vehicle.clip(a));
+                        }
+                    }
+                    None => self.fallback_labels += 1,
+                }
+            }
+        }
+        match &mut self.student {
+            None => expert_action.expect("the expert flies"),
+            Some(s) => {
+                let privileged = match s.access() {
+                    Access::Privileged => obs.privileged,
+                    Access::Observed => None,
+                };
+                let o = Observation { privileged, ..*obs };
+                s.act(&o)
+            }
+        }
+    }
+
+    fn stats(&self) -> ControllerStats {
+        self.expert.stats()
+    }
+}
+
+/// Collects one demonstration; `student` flies when `demo.expert_flies` is false.
+pub fn collect_demo(
+    setup: &CollectSetup,
+    demo: &Demo,
+    student: Option<&Arc<PolicyWeights>>,
+) -> DemoResult {
+    let vehicle = setup.vehicle;
+    let mut env = Environment::new(setup.scenario, vehicle, demo.seed);
+    let student = if demo.expert_flies {
+        None
+    } else {
+        student.map(|w| PolicyController::student(w.clone()))
+    };
+    let mut labeler = Labeler {
+        expert: Expert::new(vehicle, setup.expert),
+        student,
+        label_every: (1.0 / (LABEL_HZ * sama_sim::DT_S)).round() as usize,
+        step: 0,
+        n_augment: demo.n_augment,
+        rng: seeded_rng(demo.seed, 0x7475_6265), // "tube"
+        data: Dataset::new(vehicle.rotor_count()),
+        labels: 0,
+        fallback_labels: 0,
+        vehicle: vehicle.clone(),
+    };
+    let config = EpisodeConfig {
+        record: false,
+        ..Default::default()
+    };
+    let episode = run_episode(vehicle, &mut env, setup.trajectory, &mut labeler, &config);
+    DemoResult {
+        data: labeler.data,
+        summary: episode.summary,
+        labels: labeler.labels,
+        fallback_labels: labeler.fallback_labels,
+    }
+}
+
+/// Collects `demos` in parallel, results in the order given (equal to a serial run).
+pub fn collect_demos(
+    setup: &CollectSetup,
+    demos: &[Demo],
+    student: Option<&Arc<PolicyWeights>>,
+    on_done: &(dyn Fn() + Sync),
+) -> Vec<DemoResult> {
+    demos
+        .par_iter()
+        .map(|d| {
+            let r = collect_demo(setup, d, student);
+            on_done();
+            r
+        })
+        .collect()
+}
+
+/// APE and robustness of a controller over seeded episodes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EvalSummary {
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Mean over episodes of the episode APE [m].
+    pub ape_mean_m: f64,
+    /// Standard deviation over episodes of the episode APE [m].
+    pub ape_std_m: f64,
+    /// Fraction of episodes that completed without leaving the state constraint set.
+    pub robustness: f64,
+    /// Episodes that completed (constraint violations or not).
+    pub completed: usize,
+}
+
+impl EvalSummary {
+    /// The summary of episode results.
+    pub fn from_episodes(summaries: &[EpisodeSummary]) -> Self {
+        let n = summaries.len().max(1) as f64;
+        let mean = summaries.iter().map(|s| s.ape_m).sum::<f64>() / n;
+        let var = summaries
+            .iter()
+            .map(|s| (s.ape_m - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        let robust = summaries
+            .iter()
+            .filter(|s| s.end == EpisodeEnd::Completed && s.violations == 0)
+            .count();
+        EvalSummary {
+            episodes: summaries.len(),
+            ape_mean_m: mean,
+            ape_std_m: var.sqrt(),
+            robustness: robust as f64 / n,
+            completed: summaries
+                .iter()
+                .filter(|s| s.end == EpisodeEnd::Completed)
+                .count(),
+        }
+    }
+}
+
+/// Flies a fresh controller from `make` in realizations `seeds` of `scenario`, in parallel.
+pub fn evaluate(
+    vehicle: &Vehicle,
+    scenario: &Scenario,
+    trajectory: &Trajectory,
+    make: &(dyn Fn() -> Box<dyn Controller> + Sync),
+    seeds: &[u64],
+) -> EvalSummary {
+    let config = EpisodeConfig {
+        record: false,
+        ..Default::default()
+    };
+    let summaries: Vec<EpisodeSummary> = seeds
+        .par_iter()
+        .map(|s| {
+            let mut env = Environment::new(scenario, vehicle, *s);
+            let mut c = make();
+            run_episode(vehicle, &mut env, trajectory, c.as_mut(), &config).summary
+        })
+        .collect();
+    EvalSummary::from_episodes(&summaries)
+}

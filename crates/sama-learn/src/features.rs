@@ -1,0 +1,125 @@
+//! The network inputs built from what a controller observes (paper eq. 6–7, §V-A).
+//!
+//! - the policy's observation o = [x (12), x_ref (300)]: the state and the reference window,
+//!   by default with the window's positions taken relative to the current position p and the
+//!   horizontal vectors in the heading frame ([`RefFrame::Heading`]; `docs/learning.md` gives the
+//!   evidence);
+//! - the encoder's input e (13), in [`EnvParams::to_array`] order.
+
+use sama_sim::{EnvParams, RefWindow, State, StateBounds, N_PARAMS, WINDOW_LEN};
+
+/// Dimension of the state x.
+pub const N_STATE: usize = 12;
+/// Dimension of the reference window x_ref (25 × 12).
+pub const N_REF: usize = WINDOW_LEN * 12;
+/// Dimension of the policy's observation [x, x_ref].
+pub const N_OBS: usize = N_STATE + N_REF;
+/// Dimension of e.
+pub const N_ENV: usize = N_PARAMS;
+
+/// How the reference window enters the observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RefFrame {
+    /// The window's positions minus the current position, and every horizontal vector (the
+    /// window's offsets and velocities, the vehicle's velocity) rotated into the heading frame
+    /// (world x–y turned by −ψ), as the expert plans (docs/learning.md).
+    Heading,
+    /// The window's positions minus the current position (velocities as they are).
+    Relative,
+    /// The window as the trajectory gives it (world frame).
+    Absolute,
+}
+
+impl RefFrame {
+    /// The name in config files.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RefFrame::Heading => "heading",
+            RefFrame::Relative => "relative",
+            RefFrame::Absolute => "absolute",
+        }
+    }
+
+    /// The frame called `s` in a weights file.
+    pub fn parse(s: &str) -> Option<Self> {
+        [RefFrame::Heading, RefFrame::Relative, RefFrame::Absolute]
+            .into_iter()
+            .find(|f| f.as_str() == s)
+    }
+}
+
+/// Writes o = [x, x_ref] into `out` (length [`N_OBS`]).
+pub fn observation(x: &State, window: &RefWindow, frame: RefFrame, out: &mut [f32]) {
+    let mut x32 = [0.0f32; N_STATE];
+    for (d, s) in x32.iter_mut().zip(x.iter()) {
+        *d = *s as f32;
+    }
+    let mut w32 = [0.0f32; N_REF];
+    for (k, p) in window.points.iter().enumerate() {
+        for j in 0..12 {
+            w32[12 * k + j] = p[j] as f32;
+        }
+    }
+    observation_f32(&x32, &w32, frame, out);
+}
+
+/// [`observation`] from the state and the window already in f32 (the dataset stores them so);
+/// both paths give the same bits.
+pub fn observation_f32(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) {
+    debug_assert_eq!(out.len(), N_OBS);
+    out[..N_STATE].copy_from_slice(&x[..N_STATE]);
+    let o = &mut out[N_STATE..N_OBS];
+    o.copy_from_slice(&window[..N_REF]);
+    if frame == RefFrame::Absolute {
+        return;
+    }
+    for k in 0..WINDOW_LEN {
+        for j in 0..3 {
+            o[12 * k + j] -= x[j];
+        }
+    }
+    if frame == RefFrame::Heading {
+        let (s, c) = x[8].sin_cos();
+        let rotate = |v: &mut [f32]| {
+            let (a, b) = (v[0], v[1]);
+            v[0] = c * a + s * b;
+            v[1] = -s * a + c * b;
+        };
+        rotate(&mut out[3..5]);
+        for k in 0..WINDOW_LEN {
+            rotate(&mut out[N_STATE + 12 * k..N_STATE + 12 * k + 2]);
+            rotate(&mut out[N_STATE + 12 * k + 3..N_STATE + 12 * k + 5]);
+        }
+    }
+}
+
+/// Writes e into `out` (length [`N_ENV`]).
+pub fn environment(e: &EnvParams, out: &mut [f32]) {
+    for (o, v) in out.iter_mut().zip(e.to_array()) {
+        *o = v as f32;
+    }
+}
+
+/// The smallest standard deviation the observation normalization may use per feature: 10 % of
+/// the half-width of the state constraint set X (yaw: of ±π). A demonstration keeps the state
+/// in a narrow band (the tube is a few centimetres wide); fitted to it alone, the normalization
+/// would blow up the states the student visits later by a factor of 100 or more.
+pub fn observation_scale_floor(bounds: &StateBounds) -> Vec<f32> {
+    let (lo, hi) = bounds.as_box();
+    let x: Vec<f32> = (0..N_STATE)
+        .map(|j| {
+            let half = if j == 8 {
+                std::f64::consts::PI
+            } else {
+                0.5 * (hi[j] - lo[j])
+            };
+            (0.1 * half) as f32
+        })
+        .collect();
+    let mut floor = x.clone();
+    for _ in 0..WINDOW_LEN {
+        floor.extend_from_slice(&x);
+    }
+    floor
+}

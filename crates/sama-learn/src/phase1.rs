@@ -1,0 +1,558 @@
+//! Phase 1 (paper §IV-B, §V-A): pi and mu trained jointly from the RTMPC expert by DAgger, with
+//! tube-guided data augmentation.
+//!
+//! Iteration 0 collects one demonstration with β = 1 (the expert flies); iterations
+//! 1…`iterations` collect `demos_per_iteration` demonstrations each with β = 0 (the student
+//! flies, the expert labels). After each iteration the aggregated dataset trains the networks
+//! (Adam, MSE on the normalized rotor thrusts), the policy with the true z is evaluated on a few
+//! fixed realizations of the training environment, and a checkpoint is written, so that a run
+//! killed at any point resumes from the last finished iteration and ends with the same weights.
+//!
+//! | method | augmentation (tube samples per labelled step) |
+//! |---|---|
+//! | `dagger` | none |
+//! | `sama-25`, `sama-50`, `sama-100` | 25, 50, 100 on every demonstration |
+//! | `sama-100-ft` | 100 on the first demonstration, none after (DAgger fine-tuning) |
+//! | `sa` | as `sama-100-ft`, and pi without z (no mu) |
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::time::Instant;
+
+use rand::RngCore;
+use sama_sim::process::seeded_rng;
+use sama_sim::{Controller, Scenario, N_LATENT};
+use serde::{Deserialize, Serialize};
+
+use crate::collect::{collect_demos, evaluate, CollectSetup, Demo, EvalSummary};
+use crate::data::Dataset;
+use crate::features::{observation_scale_floor, RefFrame, N_ENV, N_OBS};
+use crate::net::Trainer;
+use crate::policy::PolicyController;
+use crate::weights::{Architecture, Normalizer, PolicyWeights, WeightsError};
+
+/// A Phase-1 training method (paper §V-A).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// DAgger without augmentation.
+    Dagger,
+    /// Tube samples on every demonstration: 25, 50 or 100 per labelled step.
+    Sama(usize),
+    /// 100 tube samples on the first demonstration, DAgger after.
+    SamaFt,
+    /// As `SamaFt`, without the latent (no mu).
+    Sa,
+}
+
+impl Method {
+    /// Every method, in the paper's order.
+    pub const ALL: [Method; 6] = [
+        Method::Dagger,
+        Method::Sama(25),
+        Method::Sama(50),
+        Method::Sama(100),
+        Method::SamaFt,
+        Method::Sa,
+    ];
+
+    /// Tube samples per labelled step in `iteration`.
+    pub fn n_augment(&self, iteration: usize) -> usize {
+        match self {
+            Method::Dagger => 0,
+            Method::Sama(n) => *n,
+            Method::SamaFt | Method::Sa => {
+                if iteration == 0 {
+                    100
+                } else {
+                    0
+                }
+            }
+        }
+    }
+
+    /// Whether pi takes z = mu(e).
+    pub fn has_latent(&self) -> bool {
+        *self != Method::Sa
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Method::Dagger => write!(f, "dagger"),
+            Method::Sama(n) => write!(f, "sama-{n}"),
+            Method::SamaFt => write!(f, "sama-100-ft"),
+            Method::Sa => write!(f, "sa"),
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Method::ALL
+            .iter()
+            .find(|m| m.to_string() == s)
+            .copied()
+            .ok_or_else(|| {
+                let names: Vec<String> = Method::ALL.iter().map(|m| m.to_string()).collect();
+                format!("unknown method `{s}`: expected one of {}", names.join(", "))
+            })
+    }
+}
+
+impl Serialize for Method {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
+    }
+}
+
+impl<'de> Deserialize<'de> for Method {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// Settings of Phase 1 (the `[phase1]` table of the training config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Phase1Config {
+    /// The method.
+    pub method: Method,
+    /// DAgger iterations after the first demonstration (paper: 5).
+    pub iterations: usize,
+    /// Demonstrations per DAgger iteration (paper: 10).
+    pub demos_per_iteration: usize,
+    /// Epochs over the dataset after iteration 0.
+    pub epochs_first: usize,
+    /// Epochs over the aggregated dataset after each later iteration.
+    pub epochs: usize,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Adam's learning rate (paper: 1e-3).
+    pub learning_rate: f64,
+    /// How the reference window enters the observation.
+    pub ref_frame: RefFrame,
+    /// Realizations of the training environment the policy is evaluated on after each
+    /// iteration.
+    pub eval_episodes: usize,
+    /// Hidden width of pi (paper: 256).
+    pub pi_hidden: usize,
+    /// Hidden width of mu (paper: 128).
+    pub mu_hidden: usize,
+}
+
+impl Default for Phase1Config {
+    fn default() -> Self {
+        Phase1Config {
+            method: Method::SamaFt,
+            iterations: 5,
+            demos_per_iteration: 10,
+            epochs_first: 40,
+            epochs: 20,
+            batch_size: 256,
+            learning_rate: 1e-3,
+            ref_frame: RefFrame::Heading,
+            eval_episodes: 4,
+            pi_hidden: 256,
+            mu_hidden: 128,
+        }
+    }
+}
+
+impl Phase1Config {
+    /// Checks the rules of every field; `file` names the config in the error.
+    pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
+        let positive = [
+            ("phase1.demos_per_iteration", self.demos_per_iteration),
+            ("phase1.epochs_first", self.epochs_first),
+            ("phase1.batch_size", self.batch_size),
+            ("phase1.pi_hidden", self.pi_hidden),
+            ("phase1.mu_hidden", self.mu_hidden),
+        ];
+        for (field, v) in positive {
+            if v == 0 {
+                return Err(sama_sim::ConfigError::invalid(
+                    file,
+                    field,
+                    "must be at least 1, got 0",
+                ));
+            }
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase1.learning_rate",
+                format!("must be positive and finite, got {}", self.learning_rate),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The networks' widths for this config on a vehicle with `n_act` rotors.
+    pub fn architecture(&self, n_act: usize) -> Architecture {
+        Architecture {
+            n_act,
+            n_latent: if self.method.has_latent() {
+                N_LATENT
+            } else {
+                0
+            },
+            pi_hidden: self.pi_hidden,
+            mu_hidden: if self.method.has_latent() {
+                self.mu_hidden
+            } else {
+                0
+            },
+        }
+    }
+}
+
+/// One line of metrics.jsonl (DESIGN.md §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterationMetrics {
+    /// The method.
+    pub method: String,
+    /// 1 or 2.
+    pub phase: u8,
+    /// Iteration (0 = the first demonstration).
+    pub iteration: usize,
+    /// Demonstrations so far.
+    pub demos: usize,
+    /// Samples in the aggregated dataset.
+    pub samples: usize,
+    /// Training time so far (collection + training, evaluation excluded) [s].
+    pub wall_s: f64,
+    /// Mean training loss over the last epoch (MSE on normalized thrusts).
+    pub loss: f64,
+    /// The policy with the true z on the fixed evaluation realizations of `train`: APE [m].
+    pub eval_ape_m: f64,
+    /// … and robustness (fraction completed without constraint violations).
+    pub eval_robustness: f64,
+    /// Seconds spent collecting in this iteration.
+    pub collect_s: f64,
+    /// Seconds spent training in this iteration.
+    pub train_s: f64,
+    /// Labelled steps whose expert call fell back (no tube samples there).
+    pub fallback_labels: usize,
+}
+
+/// The state after a finished iteration: everything a resumed run needs.
+#[derive(Debug, Clone)]
+pub struct Checkpoint {
+    /// The last finished iteration.
+    pub iteration: usize,
+    /// The policy after it.
+    pub weights: PolicyWeights,
+    /// Adam's state (burn's bytes).
+    pub optimizer: Vec<u8>,
+    /// The aggregated dataset.
+    pub data: Dataset,
+    /// Metrics of iterations 0…`iteration`.
+    pub metrics: Vec<IterationMetrics>,
+}
+
+/// Where checkpoints go (the run directory; memory in tests).
+pub trait CheckpointStore {
+    /// The latest checkpoint, if any.
+    fn load(&mut self) -> Result<Option<Checkpoint>, LearnError>;
+    /// Saves `checkpoint` (atomically: a kill leaves the previous or this one).
+    fn save(&mut self, checkpoint: &Checkpoint) -> Result<(), LearnError>;
+}
+
+/// Progress of a training run (the CLI draws bars; tests stay quiet).
+pub trait Progress: Sync {
+    /// A stage with `total` units starts.
+    fn stage(&self, _name: &str, _total: u64) {}
+    /// `n` units of the stage are done.
+    fn advance(&self, _n: u64) {}
+    /// The stage is over.
+    fn finish(&self) {}
+    /// An iteration finished (its metrics line).
+    fn iteration(&self, _metrics: &IterationMetrics) {}
+    /// Asked at safe points; true stops the run with [`LearnError::Interrupted`] (nothing of the
+    /// unfinished iteration is saved, as after a kill).
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+/// Progress that reports nothing.
+pub struct Quiet;
+impl Progress for Quiet {}
+
+/// Errors of training.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// A weights file is bad.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// A checkpoint or run file is bad or unreadable.
+    #[error("{file}: {rule}")]
+    File {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        rule: String,
+    },
+    /// The run was stopped by [`Progress::should_stop`].
+    #[error("training interrupted")]
+    Interrupted,
+}
+
+/// What Phase 1 produced.
+#[derive(Debug, Clone)]
+pub struct Phase1Outcome {
+    /// The final policy.
+    pub weights: PolicyWeights,
+    /// One line per iteration.
+    pub metrics: Vec<IterationMetrics>,
+    /// Samples in the final dataset.
+    pub samples: usize,
+}
+
+/// Seed of demonstration `d` of `iteration` of the run with seed `seed` (distinct per demo).
+pub fn demo_seed(seed: u64, iteration: usize, d: usize) -> u64 {
+    let mut rng = seeded_rng(
+        seed,
+        0x6465_6d6f_0000 + ((iteration as u64) << 16) + d as u64,
+    );
+    rng.next_u64()
+}
+
+/// Seeds of the evaluation realizations (fixed: the same for every method and iteration).
+pub fn eval_seeds(n: usize) -> Vec<u64> {
+    (0..n as u64).map(|k| 1_000_000 + k).collect()
+}
+
+const INIT_STREAM: u64 = 0x696e_6974; // "init"
+const SHUFFLE_STREAM: u64 = 0x7368_7566_0000_0000; // "shuf"
+
+/// Runs (or resumes) Phase 1. `eval_scenario` is where the per-iteration evaluation flies
+/// (the training environment).
+pub fn run_phase1(
+    setup: &CollectSetup,
+    cfg: &Phase1Config,
+    seed: u64,
+    eval_scenario: &Scenario,
+    store: &mut dyn CheckpointStore,
+    progress: &dyn Progress,
+) -> Result<Phase1Outcome, LearnError> {
+    let n_act = setup.vehicle.rotor_count();
+    let method = cfg.method;
+    let (mut weights, mut trainer, mut data, mut metrics, first) =
+        match store.load()? {
+            Some(cp) => {
+                let trainer = Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer)
+                    .map_err(|rule| LearnError::File {
+                        file: "checkpoint optimizer state".into(),
+                        rule,
+                    })?;
+                (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
+            }
+            None => {
+                let mut rng = seeded_rng(seed, INIT_STREAM);
+                let w = PolicyWeights::init(
+                    &cfg.architecture(n_act),
+                    cfg.ref_frame,
+                    &method.to_string(),
+                    &mut rng,
+                );
+                let t = Trainer::new(&w, cfg.learning_rate);
+                (w, t, Dataset::new(n_act), Vec::new(), 0)
+            }
+        };
+    let seeds = eval_seeds(cfg.eval_episodes);
+    for it in first..=cfg.iterations {
+        let t0 = Instant::now();
+        let demos: Vec<Demo> = if it == 0 {
+            vec![Demo {
+                seed: demo_seed(seed, 0, 0),
+                expert_flies: true,
+                n_augment: method.n_augment(0),
+            }]
+        } else {
+            (0..cfg.demos_per_iteration)
+                .map(|d| Demo {
+                    seed: demo_seed(seed, it, d),
+                    expert_flies: false,
+                    n_augment: method.n_augment(it),
+                })
+                .collect()
+        };
+        progress.stage(
+            &format!("iteration {it}: demonstrations"),
+            demos.len() as u64,
+        );
+        let student = Arc::new(weights.clone());
+        let results = collect_demos(setup, &demos, Some(&student), &|| progress.advance(1));
+        progress.finish();
+        let mut fallback_labels = 0;
+        for r in &results {
+            data.append(&r.data);
+            fallback_labels += r.fallback_labels;
+        }
+        if it == 0 {
+            // o: fitted on the first demonstration, with floors from X; e: the training
+            // ranges mapped onto [−1, 1] (one demonstration sees few values of e); a: fitted
+            let floor = observation_scale_floor(setup.vehicle.state_bounds());
+            weights.obs_norm = Normalizer::fit(&data.observations(cfg.ref_frame), N_OBS, &floor);
+            weights.env_norm = Normalizer::from_ranges(&setup.vehicle.train_ranges().as_array());
+            weights.act_norm = Normalizer::fit(data.actions(), n_act, &vec![0.0; n_act]);
+        }
+        let collect_s = t0.elapsed().as_secs_f64();
+        if progress.should_stop() {
+            return Err(LearnError::Interrupted);
+        }
+        let t1 = Instant::now();
+        let epochs = if it == 0 {
+            cfg.epochs_first
+        } else {
+            cfg.epochs
+        };
+        let loss = train_epochs(
+            &mut trainer,
+            &weights,
+            &data,
+            cfg,
+            seed,
+            it,
+            epochs,
+            progress,
+        )?;
+        trainer.write_into(&mut weights);
+        let train_s = t1.elapsed().as_secs_f64();
+
+        let policy = Arc::new(weights.clone());
+        let make =
+            || -> Box<dyn Controller> { Box::new(PolicyController::student(policy.clone())) };
+        let eval: EvalSummary = evaluate(
+            setup.vehicle,
+            eval_scenario,
+            setup.trajectory,
+            &make,
+            &seeds,
+        );
+        let before = metrics.last().map_or(0.0, |m: &IterationMetrics| m.wall_s);
+        let m = IterationMetrics {
+            method: method.to_string(),
+            phase: 1,
+            iteration: it,
+            demos: metrics.last().map_or(0, |m: &IterationMetrics| m.demos) + demos.len(),
+            samples: data.len(),
+            wall_s: before + collect_s + train_s,
+            loss,
+            eval_ape_m: eval.ape_mean_m,
+            eval_robustness: eval.robustness,
+            collect_s,
+            train_s,
+            fallback_labels,
+        };
+        progress.iteration(&m);
+        metrics.push(m);
+        let optimizer = trainer.optimizer_bytes().map_err(|rule| LearnError::File {
+            file: "checkpoint optimizer state".into(),
+            rule,
+        })?;
+        store.save(&Checkpoint {
+            iteration: it,
+            weights: weights.clone(),
+            optimizer,
+            data: data.clone(),
+            metrics: metrics.clone(),
+        })?;
+    }
+    Ok(Phase1Outcome {
+        samples: data.len(),
+        weights,
+        metrics,
+    })
+}
+
+/// `epochs` passes over `data` in minibatches shuffled by (seed, iteration, epoch); the mean
+/// loss of the last pass.
+#[allow(clippy::too_many_arguments)]
+fn train_epochs(
+    trainer: &mut Trainer,
+    weights: &PolicyWeights,
+    data: &Dataset,
+    cfg: &Phase1Config,
+    seed: u64,
+    iteration: usize,
+    epochs: usize,
+    progress: &dyn Progress,
+) -> Result<f64, LearnError> {
+    let n = data.len();
+    let b = cfg.batch_size.min(n.max(1));
+    let n_act = data.n_act;
+    let with_env = weights.mu.is_some();
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let mut last = f64::NAN;
+    progress.stage(&format!("iteration {iteration}: training"), epochs as u64);
+    for epoch in 0..epochs {
+        let mut rng = seeded_rng(
+            seed,
+            SHUFFLE_STREAM + ((iteration as u64) << 20) + epoch as u64,
+        );
+        // Fisher–Yates with our own uniform draws (portable across rand versions)
+        for i in (1..n).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            order.swap(i, j);
+        }
+        let (mut sum, mut batches) = (0.0, 0usize);
+        for chunk in order.chunks(b) {
+            let rows = chunk.len();
+            let mut obs = vec![0.0f32; rows * N_OBS];
+            let mut env = vec![0.0f32; if with_env { rows * N_ENV } else { 0 }];
+            let mut act = vec![0.0f32; rows * n_act];
+            for (r, &i) in chunk.iter().enumerate() {
+                let i = i as usize;
+                let o = &mut obs[r * N_OBS..(r + 1) * N_OBS];
+                data.observation(i, weights.ref_frame, o);
+                weights.obs_norm.apply_in_place(o);
+                if with_env {
+                    weights
+                        .env_norm
+                        .apply(data.environment(i), &mut env[r * N_ENV..(r + 1) * N_ENV]);
+                }
+                weights
+                    .act_norm
+                    .apply(data.action(i), &mut act[r * n_act..(r + 1) * n_act]);
+            }
+            if !with_env {
+                env = vec![0.0; rows];
+            }
+            sum += trainer.step(obs, env, act, rows);
+            batches += 1;
+        }
+        last = sum / batches.max(1) as f64;
+        progress.advance(1);
+        if progress.should_stop() {
+            progress.finish();
+            return Err(LearnError::Interrupted);
+        }
+    }
+    progress.finish();
+    Ok(last)
+}
+
+/// A checkpoint store in memory (tests, and library users who keep nothing on disk).
+#[derive(Debug, Clone, Default)]
+pub struct MemoryStore {
+    /// The latest checkpoint saved.
+    pub latest: Option<Checkpoint>,
+}
+
+impl CheckpointStore for MemoryStore {
+    fn load(&mut self) -> Result<Option<Checkpoint>, LearnError> {
+        Ok(self.latest.clone())
+    }
+
+    fn save(&mut self, checkpoint: &Checkpoint) -> Result<(), LearnError> {
+        self.latest = Some(checkpoint.clone());
+        Ok(())
+    }
+}

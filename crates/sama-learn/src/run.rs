@@ -1,0 +1,349 @@
+//! The run directory (DESIGN.md §4): what `sama train` writes and what the learned controllers
+//! read.
+//!
+//! ```text
+//! DIR/config.toml            the fully resolved training config (format, seed, trajectory,
+//!                            scenario, vehicle, [expert], [phase1])
+//! DIR/weights.safetensors    the latest policy (pi, mu, normalizations; see `weights`)
+//! DIR/metrics.jsonl          one line per finished iteration
+//! DIR/summary.json           written when the run ends
+//! DIR/checkpoint/phase1.json the last finished iteration and its files:
+//! DIR/checkpoint/phase1-<k>.{safetensors,adam,data}
+//! ```
+//!
+//! Every file is written atomically, and the checkpoint's index last, so a kill at any point
+//! leaves a run that `--resume` continues from the last finished iteration.
+
+use std::path::{Path, PathBuf};
+
+use sama_control::RtmpcConfig;
+use sama_sim::error::{parse_toml, read_text};
+use sama_sim::io::atomic_write;
+use serde::{Deserialize, Serialize};
+
+use crate::data::Dataset;
+use crate::phase1::{Checkpoint, CheckpointStore, IterationMetrics, LearnError, Phase1Config};
+use crate::weights::PolicyWeights;
+
+/// The version of the run directory layout; a directory of another version is refused.
+pub const RUN_FORMAT: u32 = 1;
+
+/// Everything a training run depends on (`config.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Run directory format ([`RUN_FORMAT`]).
+    pub format: u32,
+    /// The sama version that made the run (information).
+    #[serde(default)]
+    pub sama_version: String,
+    /// Seed of the run (network initialization, demonstrations, shuffles).
+    pub seed: u64,
+    /// Trajectory the policy is trained on (name or CSV path).
+    pub trajectory: String,
+    /// Training environment (scenario name or TOML path).
+    pub scenario: String,
+    /// Vehicle (name or TOML path).
+    pub vehicle: String,
+    /// The expert.
+    pub expert: RtmpcConfig,
+    /// Phase 1.
+    pub phase1: Phase1Config,
+}
+
+impl TrainConfig {
+    /// The defaults: heart, the `train` scenario, the hexacopter, the built-in expert, and
+    /// sama-100-ft as the paper trains it.
+    pub fn defaults() -> Self {
+        TrainConfig {
+            format: RUN_FORMAT,
+            sama_version: env!("CARGO_PKG_VERSION").to_string(),
+            seed: 0,
+            trajectory: "heart".into(),
+            scenario: "train".into(),
+            vehicle: "hexacopter".into(),
+            expert: RtmpcConfig::default(),
+            phase1: Phase1Config::default(),
+        }
+    }
+}
+
+/// A user's training config file: every field optional, on top of the defaults.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainConfigFile {
+    seed: Option<u64>,
+    trajectory: Option<String>,
+    scenario: Option<String>,
+    vehicle: Option<String>,
+    expert: Option<RtmpcConfig>,
+    phase1: Option<Phase1Config>,
+}
+
+impl TrainConfig {
+    /// A user config (`sama train --config FILE`): the fields given replace the defaults.
+    pub fn from_user_toml(text: &str, file: &str) -> Result<Self, sama_sim::ConfigError> {
+        let f: TrainConfigFile = parse_toml(text, file)?;
+        let mut c = TrainConfig::defaults();
+        if let Some(v) = f.seed {
+            c.seed = v;
+        }
+        if let Some(v) = f.trajectory {
+            c.trajectory = v;
+        }
+        if let Some(v) = f.scenario {
+            c.scenario = v;
+        }
+        if let Some(v) = f.vehicle {
+            c.vehicle = v;
+        }
+        if let Some(v) = f.expert {
+            c.expert = v;
+        }
+        if let Some(v) = f.phase1 {
+            c.phase1 = v;
+        }
+        c.validate(file)?;
+        Ok(c)
+    }
+
+    /// Checks every section's rules.
+    pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
+        self.expert.validate(file)?;
+        self.phase1.validate(file)
+    }
+}
+
+/// A run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+fn file_err(path: &Path, rule: impl Into<String>) -> LearnError {
+    LearnError::File {
+        file: path.display().to_string(),
+        rule: rule.into(),
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+    atomic_write(path, |w| w.write_all(bytes)).map_err(|rule| LearnError::File {
+        file: path.display().to_string(),
+        rule,
+    })
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
+    std::fs::read(path).map_err(|e| file_err(path, format!("cannot read: {e}")))
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CheckpointIndex {
+    format: u32,
+    iteration: usize,
+    weights: String,
+    optimizer: String,
+    data: String,
+}
+
+impl RunDir {
+    /// A new run in `root` with `config`: the directory is created, and must not hold a run
+    /// already (that one is continued with [`RunDir::open`] instead).
+    pub fn create(root: &Path, config: &TrainConfig) -> Result<Self, LearnError> {
+        let run = RunDir {
+            root: root.to_path_buf(),
+        };
+        if run.config_path().exists() {
+            return Err(file_err(
+                &run.config_path(),
+                "a run exists here already: continue it with `sama train --resume DIR`, or choose another --out",
+            ));
+        }
+        std::fs::create_dir_all(run.checkpoint_dir())
+            .map_err(|e| file_err(root, format!("cannot create the run directory: {e}")))?;
+        let text =
+            toml::to_string(config).map_err(|e| file_err(&run.config_path(), e.to_string()))?;
+        write(&run.config_path(), text.as_bytes())?;
+        Ok(run)
+    }
+
+    /// An existing run and its config; a directory of another format is refused.
+    pub fn open(root: &Path) -> Result<(Self, TrainConfig), LearnError> {
+        let run = RunDir {
+            root: root.to_path_buf(),
+        };
+        let path = run.config_path();
+        if !path.exists() {
+            return Err(file_err(&path, "not a run directory (no config.toml)"));
+        }
+        let file = path.display().to_string();
+        let text = read_text(&path).map_err(|e| file_err(&path, e.to_string()))?;
+        // the format first, so that another version's run gets that message, not a field error
+        #[derive(Deserialize)]
+        struct Format {
+            format: Option<u32>,
+        }
+        let f: Format =
+            toml::from_str(&text).map_err(|e| file_err(&path, e.message().to_string()))?;
+        if f.format != Some(RUN_FORMAT) {
+            return Err(file_err(
+                &path,
+                format!(
+                    "field `format`: this run directory has format {}, this sama (version {}) reads format {RUN_FORMAT}; retrain it",
+                    f.format.map_or("none".to_string(), |v| v.to_string()),
+                    env!("CARGO_PKG_VERSION")
+                ),
+            ));
+        }
+        let config: TrainConfig = parse_toml(&text, &file).map_err(|e| LearnError::File {
+            file: file.clone(),
+            rule: e.to_string(),
+        })?;
+        config.validate(&file).map_err(|e| LearnError::File {
+            file: file.clone(),
+            rule: e.to_string(),
+        })?;
+        Ok((run, config))
+    }
+
+    /// The directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `config.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+
+    /// `weights.safetensors`.
+    pub fn weights_path(&self) -> PathBuf {
+        self.root.join("weights.safetensors")
+    }
+
+    /// `metrics.jsonl`.
+    pub fn metrics_path(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+
+    /// `summary.json`.
+    pub fn summary_path(&self) -> PathBuf {
+        self.root.join("summary.json")
+    }
+
+    fn checkpoint_dir(&self) -> PathBuf {
+        self.root.join("checkpoint")
+    }
+
+    /// Writes the policy to `weights.safetensors`.
+    pub fn write_weights(&self, w: &PolicyWeights) -> Result<(), LearnError> {
+        write(&self.weights_path(), &w.to_safetensors()?)
+    }
+
+    /// Reads the policy from `weights.safetensors`.
+    pub fn read_weights(&self) -> Result<PolicyWeights, LearnError> {
+        let path = self.weights_path();
+        let bytes = read(&path)?;
+        Ok(PolicyWeights::from_safetensors(
+            &bytes,
+            &path.display().to_string(),
+            None,
+        )?)
+    }
+
+    /// Rewrites `metrics.jsonl` with `lines`.
+    pub fn write_metrics(&self, lines: &[IterationMetrics]) -> Result<(), LearnError> {
+        let mut text = String::new();
+        for m in lines {
+            text.push_str(
+                &serde_json::to_string(m)
+                    .map_err(|e| file_err(&self.metrics_path(), e.to_string()))?,
+            );
+            text.push('\n');
+        }
+        write(&self.metrics_path(), text.as_bytes())
+    }
+
+    /// Writes `summary.json`.
+    pub fn write_summary(&self, summary: &serde_json::Value) -> Result<(), LearnError> {
+        let text = serde_json::to_string_pretty(summary)
+            .map_err(|e| file_err(&self.summary_path(), e.to_string()))?;
+        write(&self.summary_path(), text.as_bytes())
+    }
+}
+
+impl CheckpointStore for RunDir {
+    fn load(&mut self) -> Result<Option<Checkpoint>, LearnError> {
+        let index_path = self.checkpoint_dir().join("phase1.json");
+        if !index_path.exists() {
+            return Ok(None);
+        }
+        let index: CheckpointIndex = serde_json::from_slice(&read(&index_path)?)
+            .map_err(|e| file_err(&index_path, format!("not a checkpoint index: {e}")))?;
+        if index.format != RUN_FORMAT {
+            return Err(file_err(
+                &index_path,
+                format!("checkpoint format {} is not {RUN_FORMAT}", index.format),
+            ));
+        }
+        let dir = self.checkpoint_dir();
+        let wpath = dir.join(&index.weights);
+        let weights =
+            PolicyWeights::from_safetensors(&read(&wpath)?, &wpath.display().to_string(), None)?;
+        let optimizer = read(&dir.join(&index.optimizer))?;
+        let dpath = dir.join(&index.data);
+        let data =
+            Dataset::read(&mut read(&dpath)?.as_slice()).map_err(|rule| file_err(&dpath, rule))?;
+        let mpath = self.metrics_path();
+        let metrics = read(&mpath)?
+            .split(|b| *b == b'\n')
+            .filter(|l| !l.is_empty())
+            .map(|l| {
+                serde_json::from_slice(l).map_err(|e| file_err(&mpath, format!("bad line: {e}")))
+            })
+            .collect::<Result<Vec<IterationMetrics>, _>>()?;
+        let metrics: Vec<IterationMetrics> = metrics
+            .into_iter()
+            .filter(|m| m.iteration <= index.iteration)
+            .collect();
+        Ok(Some(Checkpoint {
+            iteration: index.iteration,
+            weights,
+            optimizer,
+            data,
+            metrics,
+        }))
+    }
+
+    fn save(&mut self, c: &Checkpoint) -> Result<(), LearnError> {
+        let dir = self.checkpoint_dir();
+        let stem = format!("phase1-{}", c.iteration);
+        let index = CheckpointIndex {
+            format: RUN_FORMAT,
+            iteration: c.iteration,
+            weights: format!("{stem}.safetensors"),
+            optimizer: format!("{stem}.adam"),
+            data: format!("{stem}.data"),
+        };
+        write(&dir.join(&index.weights), &c.weights.to_safetensors()?)?;
+        write(&dir.join(&index.optimizer), &c.optimizer)?;
+        let mut bytes = Vec::new();
+        c.data
+            .write(&mut bytes)
+            .map_err(|e| file_err(&dir, e.to_string()))?;
+        write(&dir.join(&index.data), &bytes)?;
+        self.write_metrics(&c.metrics)?;
+        self.write_weights(&c.weights)?;
+        let json = serde_json::to_vec_pretty(&index).map_err(|e| file_err(&dir, e.to_string()))?;
+        write(&dir.join("phase1.json"), &json)?;
+        // the previous iteration's files are no longer referenced
+        if c.iteration > 0 {
+            for ext in ["safetensors", "adam", "data"] {
+                let _ = std::fs::remove_file(dir.join(format!("phase1-{}.{ext}", c.iteration - 1)));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,594 @@
+//! The learned networks as plain f32 arrays: their forward pass (no allocation per call), their
+//! normalization, and their safetensors file.
+//!
+//! The file holds, in PyTorch's layout (`weight` is `[out, in]`), the tensors of
+//!
+//! ```text
+//! pi = nn.Sequential(Linear(320, 256), ReLU(), Linear(256, 256), ReLU(), Linear(256, 6))
+//!      → pi.0.weight, pi.0.bias, pi.2.weight, pi.2.bias, pi.4.weight, pi.4.bias
+//! mu = nn.Sequential(Linear(13, 128), ReLU(), Linear(128, 8))
+//!      → mu.0.weight, mu.0.bias, mu.2.weight, mu.2.bias           (absent for SA)
+//! norm.obs.mean, norm.obs.std   (312)  o_n = (o − mean) / std
+//! norm.env.mean, norm.env.std   (13)   e_n = (e − mean) / std
+//! norm.act.mean, norm.act.std   (6)    a = mean + std · pi(o_n, z)
+//! ```
+//!
+//! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`. The policy is
+//! a = denorm(pi([o_n, z])) with z = mu(e_n) (paper eq. 6–7); SA is a = denorm(pi(o_n)).
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use rand::RngCore;
+use safetensors::tensor::{Dtype, SafeTensors};
+use sama_sim::process::uniform;
+
+use crate::features::{RefFrame, N_ENV, N_OBS};
+
+/// The format tag in the safetensors metadata.
+pub const FORMAT: &str = "sama-policy";
+/// The version of the tensor layout; a file of another version is refused.
+pub const FORMAT_VERSION: &str = "1";
+
+/// A weights file that cannot be used, with the file and the rule it breaks.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}: {rule}")]
+pub struct WeightsError {
+    /// The file (or `<bytes>`).
+    pub file: String,
+    /// What is wrong.
+    pub rule: String,
+}
+
+fn werr(file: &str, rule: impl Into<String>) -> WeightsError {
+    WeightsError {
+        file: file.to_string(),
+        rule: rule.into(),
+    }
+}
+
+/// The safetensors bytes of f32 tensors `(name, shape, little-endian data)` with `metadata`.
+///
+/// Written here rather than with `safetensors::serialize`, whose header comes from a `HashMap`
+/// and so changes its byte order from run to run: a run must give the same file bit for bit.
+/// The layout is the format's: an 8-byte little-endian header length, the JSON header (keys
+/// sorted, padded with spaces to a multiple of 8), then the data in header order.
+fn serialize_f32(
+    mut named: Vec<(String, Vec<usize>, Vec<u8>)>,
+    metadata: BTreeMap<String, String>,
+) -> Vec<u8> {
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut header = serde_json::Map::new();
+    header.insert("__metadata__".into(), serde_json::json!(metadata));
+    let mut offset = 0usize;
+    for (name, shape, bytes) in &named {
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [offset, offset + bytes.len()]}),
+        );
+        offset += bytes.len();
+    }
+    let mut text = serde_json::Value::Object(header).to_string().into_bytes();
+    while text.len() % 8 != 0 {
+        text.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + offset);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    for (_, _, bytes) in &named {
+        out.extend_from_slice(bytes);
+    }
+    out
+}
+
+/// One fully connected layer y = W x + b.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    /// Inputs.
+    pub n_in: usize,
+    /// Outputs.
+    pub n_out: usize,
+    /// W, `[n_out, n_in]` row-major (PyTorch's `nn.Linear.weight`).
+    pub weight: Vec<f32>,
+    /// b, `[n_out]`.
+    pub bias: Vec<f32>,
+}
+
+impl Dense {
+    /// PyTorch's default initialization of `nn.Linear`: W and b uniform in ±1/√n_in.
+    pub fn init(n_in: usize, n_out: usize, rng: &mut impl RngCore) -> Self {
+        let k = 1.0 / (n_in as f64).sqrt();
+        let mut draw =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| uniform(rng, -k, k) as f32).collect() };
+        let weight = draw(n_in * n_out);
+        let bias = draw(n_out);
+        Dense {
+            n_in,
+            n_out,
+            weight,
+            bias,
+        }
+    }
+
+    /// y = W x + b, then ReLU if `relu`.
+    #[inline]
+    pub fn forward(&self, x: &[f32], y: &mut [f32], relu: bool) {
+        for ((yo, row), b) in y
+            .iter_mut()
+            .zip(self.weight.chunks_exact(self.n_in))
+            .zip(&self.bias)
+        {
+            let mut acc = [0.0f32; 8];
+            let (head, tail) = row.split_at(row.len() - row.len() % 8);
+            let (xh, xt) = x[..self.n_in].split_at(head.len());
+            for (w8, x8) in head.chunks_exact(8).zip(xh.chunks_exact(8)) {
+                for i in 0..8 {
+                    acc[i] += w8[i] * x8[i];
+                }
+            }
+            let mut s = b + acc.iter().sum::<f32>();
+            for (w, xv) in tail.iter().zip(xt) {
+                s += w * xv;
+            }
+            *yo = if relu { s.max(0.0) } else { s };
+        }
+    }
+}
+
+/// A multilayer perceptron: ReLU after every layer but the last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    /// The layers, input first.
+    pub layers: Vec<Dense>,
+}
+
+impl Mlp {
+    /// Layers of widths `sizes` (`[n_in, hidden…, n_out]`), PyTorch's default initialization.
+    pub fn init(sizes: &[usize], rng: &mut impl RngCore) -> Self {
+        Mlp {
+            layers: sizes
+                .windows(2)
+                .map(|w| Dense::init(w[0], w[1], rng))
+                .collect(),
+        }
+    }
+
+    /// Input width.
+    pub fn n_in(&self) -> usize {
+        self.layers[0].n_in
+    }
+
+    /// Output width.
+    pub fn n_out(&self) -> usize {
+        self.layers[self.layers.len() - 1].n_out
+    }
+
+    /// The widest layer output (scratch size).
+    pub fn max_width(&self) -> usize {
+        self.layers.iter().map(|l| l.n_out).max().unwrap_or(0)
+    }
+
+    /// y = mlp(x), using `a` and `b` (each ≥ [`Mlp::max_width`]) as scratch.
+    pub fn forward(&self, x: &[f32], a: &mut [f32], b: &mut [f32], y: &mut [f32]) {
+        let n = self.layers.len();
+        let mut input_is_x = true;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let last = i + 1 == n;
+            let (src, dst): (&[f32], &mut [f32]) = match (input_is_x, i % 2) {
+                (true, _) => (x, if last { &mut *y } else { &mut *a }),
+                (false, 1) => (&a[..], if last { &mut *y } else { &mut *b }),
+                (false, _) => (&b[..], if last { &mut *y } else { &mut *a }),
+            };
+            layer.forward(src, &mut dst[..layer.n_out], !last);
+            input_is_x = false;
+        }
+    }
+}
+
+/// Per-feature affine normalization x_n = (x − mean) / std.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normalizer {
+    /// Mean per feature.
+    pub mean: Vec<f32>,
+    /// Standard deviation per feature (> 0).
+    pub std: Vec<f32>,
+}
+
+/// The smallest standard deviation a normalizer uses: features that are constant in the data
+/// (the zero angles of the reference) pass through shifted but not amplified.
+pub const MIN_STD: f64 = 1e-3;
+
+impl Normalizer {
+    /// The identity on `n` features.
+    pub fn identity(n: usize) -> Self {
+        Normalizer {
+            mean: vec![0.0; n],
+            std: vec![1.0; n],
+        }
+    }
+
+    /// Mean and standard deviation of the rows of `data` (row-major, `n` per row), each
+    /// standard deviation at least `floor[j]` (and [`MIN_STD`]).
+    pub fn fit(data: &[f32], n: usize, floor: &[f32]) -> Self {
+        let rows = data.len() / n;
+        if rows == 0 {
+            return Self::identity(n);
+        }
+        let mut mean = vec![0.0f64; n];
+        for r in data.chunks_exact(n) {
+            for (m, v) in mean.iter_mut().zip(r) {
+                *m += *v as f64;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= rows as f64);
+        let mut var = vec![0.0f64; n];
+        for r in data.chunks_exact(n) {
+            for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
+                *s += (*v as f64 - m).powi(2);
+            }
+        }
+        Normalizer {
+            mean: mean.iter().map(|m| *m as f32).collect(),
+            std: var
+                .iter()
+                .zip(floor)
+                .map(|(s, f)| (s / rows as f64).sqrt().max(*f as f64).max(MIN_STD) as f32)
+                .collect(),
+        }
+    }
+
+    /// The affine map of each range [lo, hi] onto [−1, 1] (mean = midpoint, std = half-width).
+    pub fn from_ranges(ranges: &[[f64; 2]]) -> Self {
+        Normalizer {
+            mean: ranges
+                .iter()
+                .map(|r| (0.5 * (r[0] + r[1])) as f32)
+                .collect(),
+            std: ranges
+                .iter()
+                .map(|r| (0.5 * (r[1] - r[0])).max(MIN_STD) as f32)
+                .collect(),
+        }
+    }
+
+    /// Normalizes `x` into `out`.
+    #[inline]
+    pub fn apply(&self, x: &[f32], out: &mut [f32]) {
+        for (((o, v), m), s) in out.iter_mut().zip(x).zip(&self.mean).zip(&self.std) {
+            *o = (v - m) / s;
+        }
+    }
+
+    /// Normalizes `x` in place.
+    pub fn apply_in_place(&self, x: &mut [f32]) {
+        for ((v, m), s) in x.iter_mut().zip(&self.mean).zip(&self.std) {
+            *v = (*v - m) / s;
+        }
+    }
+
+    /// Undoes the normalization of `x` in place.
+    #[inline]
+    pub fn invert_in_place(&self, x: &mut [f32]) {
+        for ((v, m), s) in x.iter_mut().zip(&self.mean).zip(&self.std) {
+            *v = m + s * *v;
+        }
+    }
+}
+
+/// The Phase-1 policy: pi, and mu unless it is SA, with the normalizations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyWeights {
+    /// The base policy pi on [o_n, z] (or o_n for SA) → normalized rotor thrusts.
+    pub pi: Mlp,
+    /// The environment encoder mu on e_n → z (None for SA).
+    pub mu: Option<Mlp>,
+    /// Normalization of the observation o = [x, x_ref].
+    pub obs_norm: Normalizer,
+    /// Normalization of e.
+    pub env_norm: Normalizer,
+    /// Normalization of the rotor thrusts.
+    pub act_norm: Normalizer,
+    /// How x_ref enters o.
+    pub ref_frame: RefFrame,
+    /// The training method (metadata).
+    pub method: String,
+}
+
+/// Widths of the networks (paper §V-A).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Architecture {
+    /// Rotor thrusts out.
+    pub n_act: usize,
+    /// Latent z (0 for SA: no mu).
+    pub n_latent: usize,
+    /// Hidden width of pi (2 hidden layers, 3 linear layers).
+    pub pi_hidden: usize,
+    /// Hidden width of mu (1 hidden layer, 2 linear layers).
+    pub mu_hidden: usize,
+}
+
+impl PolicyWeights {
+    /// Freshly initialized networks with identity normalizations.
+    pub fn init(
+        arch: &Architecture,
+        ref_frame: RefFrame,
+        method: &str,
+        rng: &mut impl RngCore,
+    ) -> Self {
+        let h = arch.pi_hidden;
+        let pi = Mlp::init(&[N_OBS + arch.n_latent, h, h, arch.n_act], rng);
+        let mu =
+            (arch.n_latent > 0).then(|| Mlp::init(&[N_ENV, arch.mu_hidden, arch.n_latent], rng));
+        PolicyWeights {
+            pi,
+            mu,
+            obs_norm: Normalizer::identity(N_OBS),
+            env_norm: Normalizer::identity(N_ENV),
+            act_norm: Normalizer::identity(arch.n_act),
+            ref_frame,
+            method: method.to_string(),
+        }
+    }
+
+    /// Latent width (0 for SA).
+    pub fn n_latent(&self) -> usize {
+        self.mu.as_ref().map_or(0, Mlp::n_out)
+    }
+
+    /// Rotor thrusts out.
+    pub fn n_act(&self) -> usize {
+        self.pi.n_out()
+    }
+
+    /// Scratch buffers for [`PolicyWeights::act`].
+    pub fn workspace(&self) -> Workspace {
+        let w = self
+            .pi
+            .max_width()
+            .max(self.mu.as_ref().map_or(0, Mlp::max_width));
+        Workspace {
+            input: vec![0.0; self.pi.n_in()],
+            env: vec![0.0; N_ENV],
+            a: vec![0.0; w],
+            b: vec![0.0; w],
+        }
+    }
+
+    /// z = mu(e_n) into `z` (length [`PolicyWeights::n_latent`]); nothing for SA.
+    pub fn encode(&self, e: &[f32], ws: &mut Workspace, z: &mut [f32]) {
+        if let Some(mu) = &self.mu {
+            self.env_norm.apply(e, &mut ws.env);
+            mu.forward(&ws.env, &mut ws.a, &mut ws.b, z);
+        }
+    }
+
+    /// Rotor thrusts a = denorm(pi([o_n, z])) for observation `o` and latent `z` (ignored for
+    /// SA), into `out` (length [`PolicyWeights::n_act`]). No allocation.
+    pub fn act(&self, o: &[f32], z: &[f32], ws: &mut Workspace, out: &mut [f32]) {
+        let (on, zn) = ws.input.split_at_mut(N_OBS);
+        self.obs_norm.apply(o, on);
+        zn.copy_from_slice(&z[..zn.len()]);
+        self.pi.forward(&ws.input, &mut ws.a, &mut ws.b, out);
+        self.act_norm.invert_in_place(out);
+    }
+
+    /// The safetensors bytes of these weights (layout in the module docs).
+    pub fn to_safetensors(&self) -> Result<Vec<u8>, WeightsError> {
+        let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+        let mut push = |name: String, shape: Vec<usize>, v: &[f32]| {
+            named.push((
+                name,
+                shape,
+                v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            ));
+        };
+        let mut mlp = |prefix: &str, m: &Mlp| {
+            for (i, l) in m.layers.iter().enumerate() {
+                push(
+                    format!("{prefix}.{}.weight", 2 * i),
+                    vec![l.n_out, l.n_in],
+                    &l.weight,
+                );
+                push(format!("{prefix}.{}.bias", 2 * i), vec![l.n_out], &l.bias);
+            }
+        };
+        mlp("pi", &self.pi);
+        if let Some(mu) = &self.mu {
+            mlp("mu", mu);
+        }
+        for (name, n) in [
+            ("obs", &self.obs_norm),
+            ("env", &self.env_norm),
+            ("act", &self.act_norm),
+        ] {
+            push(format!("norm.{name}.mean"), vec![n.mean.len()], &n.mean);
+            push(format!("norm.{name}.std"), vec![n.std.len()], &n.std);
+        }
+        let meta = BTreeMap::from([
+            ("format".to_string(), FORMAT.to_string()),
+            ("version".to_string(), FORMAT_VERSION.to_string()),
+            ("ref_frame".to_string(), self.ref_frame.as_str().to_string()),
+            ("method".to_string(), self.method.clone()),
+            ("activation".to_string(), "relu".to_string()),
+        ]);
+        Ok(serialize_f32(named, meta))
+    }
+
+    /// Weights from safetensors bytes; `file` names them in errors. The architecture is read
+    /// from the shapes and must match `expect` (if given).
+    pub fn from_safetensors(
+        bytes: &[u8],
+        file: &str,
+        expect: Option<&Architecture>,
+    ) -> Result<Self, WeightsError> {
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| werr(file, format!("not a safetensors file ({e})")))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let get_meta = |k: &str| meta.get(k).cloned();
+        if get_meta("format").as_deref() != Some(FORMAT) {
+            return Err(werr(
+                file,
+                format!("metadata `format` must be `{FORMAT}` (not a sama policy file)"),
+            ));
+        }
+        let version = get_meta("version").unwrap_or_default();
+        if version != FORMAT_VERSION {
+            return Err(werr(
+                file,
+                format!(
+                    "metadata `version` is `{version}`, this build reads version {FORMAT_VERSION}"
+                ),
+            ));
+        }
+        let frame = get_meta("ref_frame").unwrap_or_default();
+        let ref_frame = RefFrame::parse(&frame).ok_or_else(|| {
+            werr(
+                file,
+                format!(
+                    "metadata `ref_frame` must be heading, relative or absolute, got `{frame}`"
+                ),
+            )
+        })?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| werr(file, format!("not a safetensors file ({e})")))?;
+        let tensor = |name: &str| -> Result<(Vec<usize>, Vec<f32>), WeightsError> {
+            let t = st
+                .tensor(name)
+                .map_err(|_| werr(file, format!("tensor `{name}` is missing")))?;
+            if t.dtype() != Dtype::F32 {
+                return Err(werr(
+                    file,
+                    format!("tensor `{name}` must be F32, got {:?}", t.dtype()),
+                ));
+            }
+            let v: Vec<f32> = t
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+                return Err(werr(
+                    file,
+                    format!("tensor `{name}` holds a non-finite value ({bad})"),
+                ));
+            }
+            Ok((t.shape().to_vec(), v))
+        };
+        let mlp = |prefix: &str| -> Result<Option<Mlp>, WeightsError> {
+            let mut layers: Vec<Dense> = Vec::new();
+            loop {
+                let wname = format!("{prefix}.{}.weight", 2 * layers.len());
+                if st.tensor(&wname).is_err() {
+                    break;
+                }
+                let (ws, w) = tensor(&wname)?;
+                let (bs, b) = tensor(&format!("{prefix}.{}.bias", 2 * layers.len()))?;
+                if ws.len() != 2 || bs != [ws[0]] {
+                    return Err(werr(
+                        file,
+                        format!(
+                            "`{wname}` must be [out, in] with a bias [out], got {ws:?} and {bs:?}"
+                        ),
+                    ));
+                }
+                if let Some(prev) = layers.last() {
+                    if prev.n_out != ws[1] {
+                        return Err(werr(
+                            file,
+                            format!(
+                                "`{wname}` takes {} inputs, the layer before gives {}",
+                                ws[1], prev.n_out
+                            ),
+                        ));
+                    }
+                }
+                layers.push(Dense {
+                    n_in: ws[1],
+                    n_out: ws[0],
+                    weight: w,
+                    bias: b,
+                });
+            }
+            Ok((!layers.is_empty()).then_some(Mlp { layers }))
+        };
+        let pi = mlp("pi")?.ok_or_else(|| werr(file, "tensor `pi.0.weight` is missing"))?;
+        let mu = mlp("mu")?;
+        let norm = |name: &str, n: usize| -> Result<Normalizer, WeightsError> {
+            let (ms, mean) = tensor(&format!("norm.{name}.mean"))?;
+            let (ss, std) = tensor(&format!("norm.{name}.std"))?;
+            if ms != [n] || ss != [n] {
+                return Err(werr(
+                    file,
+                    format!("`norm.{name}` must have {n} entries, got {ms:?} and {ss:?}"),
+                ));
+            }
+            if std.iter().any(|s| *s <= 0.0) {
+                return Err(werr(file, format!("`norm.{name}.std` must be positive")));
+            }
+            Ok(Normalizer { mean, std })
+        };
+        let n_latent = mu.as_ref().map_or(0, Mlp::n_out);
+        if pi.n_in() != N_OBS + n_latent {
+            return Err(werr(
+                file,
+                format!("`pi.0.weight` takes {} inputs, expected {N_OBS} + {n_latent} (observation + latent)", pi.n_in()),
+            ));
+        }
+        if let Some(mu) = &mu {
+            if mu.n_in() != N_ENV {
+                return Err(werr(
+                    file,
+                    format!("`mu.0.weight` takes {} inputs, expected {N_ENV}", mu.n_in()),
+                ));
+            }
+        }
+        let w = PolicyWeights {
+            obs_norm: norm("obs", N_OBS)?,
+            env_norm: norm("env", N_ENV)?,
+            act_norm: norm("act", pi.n_out())?,
+            pi,
+            mu,
+            ref_frame,
+            method: get_meta("method").unwrap_or_default(),
+        };
+        if let Some(a) = expect {
+            let got = w.architecture();
+            if got != *a {
+                return Err(werr(
+                    file,
+                    format!("architecture {got} does not match the expected {a}"),
+                ));
+            }
+        }
+        Ok(w)
+    }
+
+    /// The widths read back from the layers.
+    pub fn architecture(&self) -> Architecture {
+        Architecture {
+            n_act: self.n_act(),
+            n_latent: self.n_latent(),
+            pi_hidden: self.pi.layers[0].n_out,
+            mu_hidden: self.mu.as_ref().map_or(0, |m| m.layers[0].n_out),
+        }
+    }
+}
+
+impl fmt::Display for Architecture {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "(pi hidden {}, mu hidden {}, latent {}, rotors {})",
+            self.pi_hidden, self.mu_hidden, self.n_latent, self.n_act
+        )
+    }
+}
+
+/// Scratch buffers of one policy (one per controller; nothing allocates per step).
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    input: Vec<f32>,
+    env: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}

@@ -1,0 +1,196 @@
+//! Phase 1 at a small size: parallel collection equals serial, a run stopped mid-iteration
+//! and resumed ends with the same weights as one that was not, and the tube labels follow the
+//! expert's ancillary law.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+use sama_control::{Expert, RtmpcConfig};
+use sama_learn::collect::{collect_demo, collect_demos, CollectSetup, Demo};
+use sama_learn::phase1::{
+    run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
+};
+use sama_learn::weights::PolicyWeights;
+use sama_sim::{Controller, Observation, RigidBodyState, Scenario, Trajectory, Vehicle};
+
+fn small(method: Method) -> Phase1Config {
+    Phase1Config {
+        method,
+        iterations: 2,
+        demos_per_iteration: 2,
+        epochs_first: 2,
+        epochs: 1,
+        batch_size: 256,
+        eval_episodes: 2,
+        pi_hidden: 32,
+        mu_hidden: 16,
+        ..Phase1Config::default()
+    }
+}
+
+struct World {
+    vehicle: Vehicle,
+    expert: RtmpcConfig,
+    scenario: Scenario,
+    trajectory: Trajectory,
+}
+
+fn world() -> World {
+    World {
+        vehicle: Vehicle::hexacopter(),
+        expert: RtmpcConfig::default(),
+        scenario: Scenario::builtin("train").unwrap(),
+        trajectory: Trajectory::heart(),
+    }
+}
+
+impl World {
+    fn setup(&self) -> CollectSetup<'_> {
+        CollectSetup {
+            vehicle: &self.vehicle,
+            expert: &self.expert,
+            scenario: &self.scenario,
+            trajectory: &self.trajectory,
+        }
+    }
+}
+
+#[test]
+fn parallel_collection_equals_serial() {
+    let w = world();
+    let setup = w.setup();
+    let demos: Vec<Demo> = (0..3)
+        .map(|k| Demo {
+            seed: 10 + k,
+            expert_flies: true,
+            n_augment: 5,
+        })
+        .collect();
+    let parallel = collect_demos(&setup, &demos, None, &|| {});
+    for (d, p) in demos.iter().zip(&parallel) {
+        let s = collect_demo(&setup, d, None);
+        assert_eq!(s.data, p.data);
+        assert_eq!(s.summary, p.summary);
+        assert_eq!(
+            s.labels, 200,
+            "a 10 s demonstration has 200 labels at 20 Hz"
+        );
+        assert_eq!(s.data.len(), s.labels * 6 - 5 * s.fallback_labels);
+    }
+}
+
+#[test]
+fn tube_labels_follow_the_ancillary_law() {
+    // at δ = x − x̌₀* the tube label is the expert's own action at x
+    let w = world();
+    let mut expert = Expert::new(&w.vehicle, &w.expert);
+    let e = w.vehicle.nominal_params();
+    for t in [0.5, 2.0, 4.5] {
+        let r = w.trajectory.sample(t);
+        let mut s = RigidBodyState::at_rest(
+            r.position_world + nalgebra::Vector3::new(0.004, -0.003, 0.002),
+        );
+        s.velocity_world = r.velocity_world;
+        let x = s.to_state();
+        let window = w.trajectory.window(t);
+        let obs = Observation {
+            t,
+            state: &x,
+            reference: &window,
+            privileged: Some(&e),
+        };
+        let a = expert.act(&obs);
+        let tube = expert.core().fresh_tube().expect("a fresh solve");
+        let (x0, _) = tube.sample(&sama_sim::State::zeros());
+        // δ in the heading frame of the plan: yaw is 0 here, so the frames agree
+        let delta = x - x0;
+        let labels = expert.tube_labels(&e, std::iter::once(delta)).unwrap();
+        let (xp, ap) = &labels[0];
+        assert!((xp - x).norm() < 1e-12);
+        for (u, v) in ap.as_slice().iter().zip(a.as_slice()) {
+            assert!((u - v).abs() < 1e-9, "t {t}: tube label {u} vs expert {v}");
+        }
+        assert!((0..12).all(|j| delta[j].abs() <= tube.half_widths()[j] + 1e-12 || j == 8));
+    }
+}
+
+/// Stops the run when training of `stop_iteration` is half done.
+struct StopMidway {
+    stop_iteration: usize,
+    epochs_seen: AtomicUsize,
+    iterations: AtomicUsize,
+}
+
+impl Progress for StopMidway {
+    fn advance(&self, _n: u64) {
+        self.epochs_seen.fetch_add(1, Ordering::SeqCst);
+    }
+    fn iteration(&self, _m: &IterationMetrics) {
+        self.iterations.fetch_add(1, Ordering::SeqCst);
+    }
+    fn should_stop(&self) -> bool {
+        self.iterations.load(Ordering::SeqCst) == self.stop_iteration
+            && self.epochs_seen.load(Ordering::SeqCst) > 0
+    }
+}
+
+fn weights_bits(w: &PolicyWeights) -> Vec<u8> {
+    w.to_safetensors().unwrap()
+}
+
+#[test]
+fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
+    let w = world();
+    let setup = w.setup();
+    let cfg = small(Method::SamaFt);
+    let mut store = MemoryStore::default();
+    let straight = run_phase1(&setup, &cfg, 7, &w.scenario, &mut store, &Quiet).unwrap();
+    assert_eq!(straight.metrics.len(), 3);
+    assert_eq!(straight.metrics[2].demos, 5);
+
+    let mut store = MemoryStore::default();
+    let stop = StopMidway {
+        stop_iteration: 1,
+        epochs_seen: AtomicUsize::new(0),
+        iterations: AtomicUsize::new(0),
+    };
+    let err = run_phase1(&setup, &cfg, 7, &w.scenario, &mut store, &stop).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    assert_eq!(
+        store.latest.as_ref().unwrap().iteration,
+        0,
+        "only iteration 0 was saved"
+    );
+    let resumed = run_phase1(&setup, &cfg, 7, &w.scenario, &mut store, &Quiet).unwrap();
+    for (a, b) in resumed.metrics.iter().zip(&straight.metrics) {
+        eprintln!(
+            "{} {} {} | {} {} {}",
+            a.loss, a.samples, a.eval_ape_m, b.loss, b.samples, b.eval_ape_m
+        );
+    }
+    assert!(
+        weights_bits(&resumed.weights) == weights_bits(&straight.weights),
+        "resumed weights differ"
+    );
+    assert_eq!(resumed.metrics.len(), straight.metrics.len());
+    for (a, b) in resumed.metrics.iter().zip(&straight.metrics) {
+        assert_eq!(
+            (a.loss, a.samples, a.eval_ape_m),
+            (b.loss, b.samples, b.eval_ape_m)
+        );
+    }
+
+    // and SA: no mu, same machinery
+    let sa = run_phase1(
+        &setup,
+        &small(Method::Sa),
+        7,
+        &w.scenario,
+        &mut MemoryStore::default(),
+        &Quiet,
+    )
+    .unwrap();
+    assert!(sa.weights.mu.is_none());
+    let flown = sama_learn::PolicyController::sa(Arc::new(sa.weights)).unwrap();
+    assert_eq!(flown.name(), "sa");
+}
