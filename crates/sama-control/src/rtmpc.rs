@@ -86,7 +86,7 @@ impl Default for RtmpcConfig {
             ancillary_r_diag: [1.0, 100.0, 100.0, 100.0],
             horizon: 25,
             dt_plan_s: WINDOW_DT,
-            disturbance_fraction: 0.25,
+            disturbance_fraction: 0.5,
             tube_rollouts: 16,
             tube_steps: 1000,
             tube_seed: 0,
@@ -449,7 +449,7 @@ impl TubeView<'_> {
     /// input u⁺ = ǔ₀* + K (x⁺ − x̌₀*) = ǔ₀* + K δ of eq. 2, unclipped as the expert applies it.
     pub fn sample(&self, delta: &State) -> (State, SVector<f64, NU>) {
         let p = self.plan;
-        let x_plus = p.frame.to_world(&(p.x_nom + delta));
+        let x_plus = p.frame.unrotate(&(p.x_nom + delta));
         (x_plus, p.u[0] + p.design.K * delta)
     }
 }
@@ -478,11 +478,11 @@ impl YawFrame {
     }
 
     /// A state of this frame back in the world frame (the inverse of [`YawFrame::state`]).
-    fn to_world(&self, x: &State) -> State {
-        let unrotate = |a: f64, b: f64| (self.cos * a - self.sin * b, self.sin * a + self.cos * b);
+    fn unrotate(&self, x: &State) -> State {
+        let back = |a: f64, b: f64| (self.cos * a - self.sin * b, self.sin * a + self.cos * b);
         let mut r = *x;
-        (r[0], r[1]) = unrotate(x[0], x[1]);
-        (r[3], r[4]) = unrotate(x[3], x[4]);
+        (r[0], r[1]) = back(x[0], x[1]);
+        (r[3], r[4]) = back(x[3], x[4]);
         r[8] = wrap_angle(x[8] + self.psi0);
         r
     }

@@ -37,7 +37,7 @@ fn plain_forward_equals_burn() {
             Tensor::from_data(TensorData::new(obs.clone(), [rows, N_OBS]), &device),
             Tensor::from_data(TensorData::new(env.clone(), [rows, N_ENV]), &device),
         );
-        let burn: Vec<f32> = out.into_data().to_vec::<f32>().unwrap();
+        let burn: Vec<f32> = out.into_data().try_to_vec::<f32>().unwrap();
         let mut ws = w.workspace();
         let mut z = vec![0.0; latent];
         let mut a = vec![0.0; 6];

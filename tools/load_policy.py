@@ -1,0 +1,66 @@
+"""Load a sama policy (weights.safetensors of a run directory) into PyTorch and check it.
+
+    python tools/load_policy.py RUN_DIR [CHECK.json]
+
+pi and mu become nn.Sequential modules with the file's tensor names (pi.0.weight … pi.4.bias,
+mu.0.weight … mu.2.bias); the normalizations come along as plain tensors. With CHECK.json (from
+`sama` tests: inputs and the Rust outputs) it prints the largest difference.
+Needs: torch, safetensors.
+"""
+import json
+import sys
+
+import torch
+from torch import nn
+from safetensors import safe_open
+from safetensors.torch import load_file
+
+
+def sequential(tensors, prefix):
+    """nn.Sequential(Linear, ReLU, …, Linear) holding the tensors `prefix.<i>.weight/bias`."""
+    layers = []
+    i = 0
+    while f"{prefix}.{i}.weight" in tensors:
+        out_features, in_features = tensors[f"{prefix}.{i}.weight"].shape
+        if layers:
+            layers.append(nn.ReLU())
+        layers.append(nn.Linear(in_features, out_features))
+        i += 2
+    net = nn.Sequential(*layers)
+    if layers:
+        net.load_state_dict({k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")})
+    return net
+
+
+class SamaPolicy(nn.Module):
+    """a = act_mean + act_std * pi([(o - obs_mean) / obs_std, mu((e - env_mean) / env_std)])."""
+
+    def __init__(self, path):
+        super().__init__()
+        t = load_file(path)
+        with safe_open(path, "pt") as f:
+            self.metadata = f.metadata()
+        self.pi = sequential(t, "pi")
+        self.mu = sequential(t, "mu") if "mu.0.weight" in t else None
+        for name in ["obs", "env", "act"]:
+            self.register_buffer(f"{name}_mean", t[f"norm.{name}.mean"])
+            self.register_buffer(f"{name}_std", t[f"norm.{name}.std"])
+
+    def forward(self, obs, env):
+        o = (obs - self.obs_mean) / self.obs_std
+        if self.mu is not None:
+            z = self.mu((env - self.env_mean) / self.env_std)
+            o = torch.cat([o, z], dim=-1)
+        return self.act_mean + self.act_std * self.pi(o)
+
+
+if __name__ == "__main__":
+    policy = SamaPolicy(f"{sys.argv[1]}/weights.safetensors")
+    print(policy.metadata)
+    print(policy)
+    if len(sys.argv) > 2:
+        check = json.load(open(sys.argv[2]))
+        with torch.no_grad():
+            a = policy(torch.tensor(check["obs"]), torch.tensor(check["env"]))
+        diff = (a - torch.tensor(check["act"])).abs().max().item()
+        print(f"largest difference to sama's own forward pass: {diff:.3g} N")
