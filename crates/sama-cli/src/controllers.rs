@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use sama_control::{Expert, Lqr, LqrWeights, RtmpcConfig, RtmpcDo, UkfNoise};
 use sama_learn::{PolicyController, RunDir};
 use sama_sim::{Controller, Vehicle, DT_S};
@@ -28,24 +28,23 @@ pub fn build(
                 bail!("controller `{name}` flies a trained policy: give its run directory with --run DIR");
             };
             let (run, _) = RunDir::open(dir)?;
-            let weights = Arc::new(run.read_weights()?);
-            if weights.n_act() != vehicle.rotor_count() {
+            let bytes: Arc<[u8]> = run.read_weights_bytes()?.into();
+            let file = run.weights_path().display().to_string();
+            // the errors of PolicyController name the file already
+            let c = if name == "sa" {
+                PolicyController::sa(bytes, &file)?
+            } else {
+                PolicyController::true_z(bytes, &file)?
+            };
+            if c.n_act() != vehicle.rotor_count() {
                 bail!(
-                    "{}: the policy gives {} rotor thrusts, the vehicle `{}` has {} rotors (--vehicle)",
-                    run.weights_path().display(),
-                    weights.n_act(),
+                    "{file}: the policy gives {} rotor thrusts, the vehicle `{}` has {} rotors (--vehicle)",
+                    c.n_act(),
                     vehicle.name(),
                     vehicle.rotor_count()
                 );
             }
-            let c = if name == "sa" {
-                PolicyController::sa(weights)
-            } else {
-                PolicyController::true_z(weights)
-            };
-            Ok(Box::new(c.with_context(|| {
-                run.weights_path().display().to_string()
-            })?))
+            Ok(Box::new(c))
         }
         other => bail!(
             "unknown controller `{other}` (--controller): expected one of {}",

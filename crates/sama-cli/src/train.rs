@@ -2,7 +2,7 @@
 //! progress bar per stage, a checkpoint per iteration and `--resume`.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
@@ -173,8 +173,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     run.write_weights(&outcome.weights)?;
 
     // final evaluation of the policy with the true z on fresh realizations
-    let policy = Arc::new(outcome.weights.clone());
-    let make = || -> Box<dyn Controller> { Box::new(PolicyController::student(policy.clone())) };
+    let policy = PolicyController::student(PolicyController::bytes_of(&outcome.weights)?)?;
+    let make = || -> Box<dyn Controller> { Box::new(policy.clone()) };
     let seeds: Vec<u64> = eval_seeds(args.final_eval)
         .iter()
         .map(|s| s + 1000)

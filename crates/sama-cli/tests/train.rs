@@ -178,7 +178,7 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
             "--run",
             corrupt.to_str().unwrap(),
         ],
-        &["weights.safetensors", "not a safetensors file"],
+        &["weights.safetensors", "data offsets outside the file"],
     );
     bad(
         &[

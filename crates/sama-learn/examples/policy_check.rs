@@ -17,7 +17,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: policy_check RUN_DIR CHECK.json".into());
     };
     let (run, _) = RunDir::open(std::path::Path::new(run))?;
-    let w = run.read_weights()?;
+    let bytes = run.read_weights_bytes()?;
+    let w = sama_policy::Policy::from_bytes(&bytes[..]).map_err(|e| e.to_string())?;
+    let frame = w.ref_frame();
     let vehicle = Vehicle::hexacopter();
     let trajectory = Trajectory::heart();
     let mut env = Environment::new(&Scenario::builtin("nominal")?, &vehicle, 0);
@@ -30,16 +32,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &EpisodeConfig::default(),
     );
     let (mut obs, mut envs, mut acts) = (Vec::new(), Vec::new(), Vec::new());
-    let mut ws = w.workspace();
     for rec in episode.log.iter().step_by(500) {
         let mut o = vec![0.0f32; N_OBS];
-        observation(&rec.x, &trajectory.window(rec.t), w.ref_frame, &mut o);
+        observation(&rec.x, &trajectory.window(rec.t), frame, &mut o);
         let mut e = vec![0.0f32; N_ENV];
         environment(&rec.params, &mut e);
         let mut z = vec![0.0f32; w.n_latent()];
-        w.encode(&e, &mut ws, &mut z);
+        w.encode(&e, &mut z);
         let mut a = vec![0.0f32; w.n_act()];
-        w.act(&o, &z, &mut ws, &mut a);
+        w.act(&o, &z, &mut a);
         obs.push(o);
         envs.push(e);
         acts.push(a);

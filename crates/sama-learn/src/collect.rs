@@ -9,8 +9,6 @@
 //! Demonstrations run in parallel (rayon); each has its own seeds, so the parallel result
 //! equals the serial one.
 
-use std::sync::Arc;
-
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use sama_control::{Expert, RtmpcConfig};
@@ -22,7 +20,6 @@ use sama_sim::{
 
 use crate::data::Dataset;
 use crate::policy::PolicyController;
-use crate::weights::PolicyWeights;
 
 /// Expert labels per second (paper: 20 Hz, 200 per 10 s demonstration).
 pub const LABEL_HZ: f64 = 20.0;
@@ -147,14 +144,14 @@ impl Controller for Labeler {
 pub fn collect_demo(
     setup: &CollectSetup,
     demo: &Demo,
-    student: Option<&Arc<PolicyWeights>>,
+    student: Option<&PolicyController>,
 ) -> DemoResult {
     let vehicle = setup.vehicle;
     let mut env = Environment::new(setup.scenario, vehicle, demo.seed);
     let student = if demo.expert_flies {
         None
     } else {
-        student.map(|w| PolicyController::student(w.clone()))
+        student.cloned()
     };
     let mut labeler = Labeler {
         expert: Expert::new(vehicle, setup.expert),
@@ -185,7 +182,7 @@ pub fn collect_demo(
 pub fn collect_demos(
     setup: &CollectSetup,
     demos: &[Demo],
-    student: Option<&Arc<PolicyWeights>>,
+    student: Option<&PolicyController>,
     on_done: &(dyn Fn() + Sync),
 ) -> Vec<DemoResult> {
     demos

@@ -17,35 +17,24 @@ pub const N_OBS: usize = N_STATE + N_REF;
 /// Dimension of e.
 pub const N_ENV: usize = N_PARAMS;
 
-/// How the reference window enters the observation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RefFrame {
-    /// The window's positions minus the current position, and every horizontal vector (the
-    /// window's offsets and velocities, the vehicle's velocity) rotated into the heading frame
-    /// (world x–y turned by −ψ), as the expert plans (docs/learning.md).
-    Heading,
-    /// The window's positions minus the current position (velocities as they are).
-    Relative,
-    /// The window as the trajectory gives it (world frame).
-    Absolute,
-}
+pub use sama_policy::RefFrame;
 
-impl RefFrame {
-    /// The name in config files.
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            RefFrame::Heading => "heading",
-            RefFrame::Relative => "relative",
-            RefFrame::Absolute => "absolute",
-        }
+/// `ref_frame` in config files: `"heading"`, `"relative"` or `"absolute"`.
+pub(crate) mod ref_frame_serde {
+    use super::RefFrame;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(f: &RefFrame, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(f.as_str())
     }
 
-    /// The frame called `s` in a weights file.
-    pub fn parse(s: &str) -> Option<Self> {
-        [RefFrame::Heading, RefFrame::Relative, RefFrame::Absolute]
-            .into_iter()
-            .find(|f| f.as_str() == s)
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<RefFrame, D::Error> {
+        let s = String::deserialize(d)?;
+        RefFrame::parse(&s).ok_or_else(|| {
+            serde::de::Error::custom(format!(
+                "unknown ref_frame `{s}`: expected heading, relative or absolute"
+            ))
+        })
     }
 }
 
@@ -64,34 +53,11 @@ pub fn observation(x: &State, window: &RefWindow, frame: RefFrame, out: &mut [f3
     observation_f32(&x32, &w32, frame, out);
 }
 
-/// [`observation`] from the state and the window already in f32 (the dataset stores them so);
-/// both paths give the same bits.
+/// [`observation`] from the state and the window already in f32 (the dataset stores them so):
+/// `sama_policy::observation`, the one implementation that training and the onboard policy
+/// share, so both paths give the same bits.
 pub fn observation_f32(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) {
-    debug_assert_eq!(out.len(), N_OBS);
-    out[..N_STATE].copy_from_slice(&x[..N_STATE]);
-    let o = &mut out[N_STATE..N_OBS];
-    o.copy_from_slice(&window[..N_REF]);
-    if frame == RefFrame::Absolute {
-        return;
-    }
-    for k in 0..WINDOW_LEN {
-        for j in 0..3 {
-            o[12 * k + j] -= x[j];
-        }
-    }
-    if frame == RefFrame::Heading {
-        let (s, c) = x[8].sin_cos();
-        let rotate = |v: &mut [f32]| {
-            let (a, b) = (v[0], v[1]);
-            v[0] = c * a + s * b;
-            v[1] = -s * a + c * b;
-        };
-        rotate(&mut out[3..5]);
-        for k in 0..WINDOW_LEN {
-            rotate(&mut out[N_STATE + 12 * k..N_STATE + 12 * k + 2]);
-            rotate(&mut out[N_STATE + 12 * k + 3..N_STATE + 12 * k + 5]);
-        }
-    }
+    sama_policy::observation(x, window, frame, out);
 }
 
 /// Writes e into `out` (length [`N_ENV`]).

@@ -17,7 +17,6 @@
 
 use std::fmt;
 use std::str::FromStr;
-use std::sync::Arc;
 use std::time::Instant;
 
 use rand::RngCore;
@@ -135,6 +134,7 @@ pub struct Phase1Config {
     /// Adam's learning rate (paper: 1e-3).
     pub learning_rate: f64,
     /// How the reference window enters the observation.
+    #[serde(with = "crate::features::ref_frame_serde")]
     pub ref_frame: RefFrame,
     /// Realizations of the training environment the policy is evaluated on after each
     /// iteration.
@@ -298,6 +298,9 @@ pub enum LearnError {
         /// What is wrong.
         rule: String,
     },
+    /// The policy cannot be flown.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
     /// The run was stopped by [`Progress::should_stop`].
     #[error("training interrupted")]
     Interrupted,
@@ -387,7 +390,7 @@ pub fn run_phase1(
             &format!("iteration {it}: demonstrations"),
             demos.len() as u64,
         );
-        let student = Arc::new(weights.clone());
+        let student = PolicyController::student(PolicyController::bytes_of(&weights)?)?;
         let results = collect_demos(setup, &demos, Some(&student), &|| progress.advance(1));
         progress.finish();
         let mut fallback_labels = 0;
@@ -426,9 +429,8 @@ pub fn run_phase1(
         trainer.write_into(&mut weights);
         let train_s = t1.elapsed().as_secs_f64();
 
-        let policy = Arc::new(weights.clone());
-        let make =
-            || -> Box<dyn Controller> { Box::new(PolicyController::student(policy.clone())) };
+        let policy = PolicyController::student(PolicyController::bytes_of(&weights)?)?;
+        let make = || -> Box<dyn Controller> { Box::new(policy.clone()) };
         let eval: EvalSummary = evaluate(
             setup.vehicle,
             eval_scenario,
@@ -474,7 +476,6 @@ pub fn run_phase1(
 
 /// `epochs` passes over `data` in minibatches shuffled by (seed, iteration, epoch); the mean
 /// loss of the last pass.
-#[allow(clippy::too_many_arguments)]
 fn train_epochs(
     trainer: &mut Trainer,
     weights: &PolicyWeights,

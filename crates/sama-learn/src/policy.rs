@@ -1,18 +1,19 @@
-//! The learned controllers flown from [`PolicyWeights`]: `sama-true-z` (pi with z = mu(e) from
-//! the true e, the Phase-1 policy) and `sa` (pi without z).
+//! The learned controllers: `sama-true-z` (pi with z = mu(e) from the true e, the Phase-1
+//! policy) and `sa` (pi without z). They fly on `sama-policy`, the `no_std` inference that goes
+//! onboard, from the safetensors bytes of the policy.
 
 use std::sync::Arc;
 
+use sama_policy::Policy;
 use sama_sim::{Access, Controller, Latent, Observation, RotorThrusts, N_LATENT};
 
 use crate::features::{environment, observation, N_ENV, N_OBS};
-use crate::weights::{PolicyWeights, Workspace};
+use crate::weights::{PolicyWeights, WeightsError};
 
 /// A Phase-1 policy as a controller.
 #[derive(Debug, Clone)]
 pub struct PolicyController {
-    weights: Arc<PolicyWeights>,
-    ws: Workspace,
+    policy: Policy<Arc<[u8]>>,
     obs: Vec<f32>,
     env: Vec<f32>,
     z: Vec<f32>,
@@ -23,56 +24,65 @@ pub struct PolicyController {
 /// Why a weights file cannot make the controller asked for.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
+    /// The bytes are not a policy `sama-policy` can fly.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
     /// `sama-true-z` needs mu; the file is an SA policy.
-    #[error("controller `{0}` needs an encoder mu, but the run's policy has none (an SA policy: use `sa`)")]
-    NeedsEncoder(&'static str),
+    #[error("{0}: controller `sama-true-z` needs an encoder mu, but this policy has none (an SA policy: use `sa`)")]
+    NeedsEncoder(String),
     /// `sa` takes no latent; the file has mu.
-    #[error("controller `sa` flies a policy without latent, but the run's policy has an encoder mu (use `sama-true-z`)")]
-    HasEncoder,
+    #[error("{0}: controller `sa` flies a policy without latent, but this policy has an encoder mu (use `sama-true-z`)")]
+    HasEncoder(String),
 }
 
 impl PolicyController {
-    fn new(weights: Arc<PolicyWeights>, name: &'static str) -> Self {
-        PolicyController {
-            ws: weights.workspace(),
+    fn new(bytes: Arc<[u8]>, file: &str, name: Option<&'static str>) -> Result<Self, PolicyError> {
+        let policy = Policy::from_bytes(bytes).map_err(|e| WeightsError {
+            file: file.to_string(),
+            rule: e.to_string(),
+        })?;
+        let has_mu = policy.n_latent() > 0;
+        let name = match name {
+            Some("sama-true-z") if !has_mu => return Err(PolicyError::NeedsEncoder(file.into())),
+            Some("sa") if has_mu => return Err(PolicyError::HasEncoder(file.into())),
+            Some(n) => n,
+            None if has_mu => "sama-true-z",
+            None => "sa",
+        };
+        Ok(PolicyController {
             obs: vec![0.0; N_OBS],
             env: vec![0.0; N_ENV],
-            z: vec![0.0; weights.n_latent()],
-            out: vec![0.0; weights.n_act()],
-            weights,
+            z: vec![0.0; policy.n_latent()],
+            out: vec![0.0; policy.n_act()],
+            policy,
             name,
-        }
+        })
     }
 
-    /// `sama-true-z`: pi with z = mu(e) from the true e (privileged).
-    pub fn true_z(weights: Arc<PolicyWeights>) -> Result<Self, PolicyError> {
-        if weights.mu.is_none() {
-            return Err(PolicyError::NeedsEncoder("sama-true-z"));
-        }
-        Ok(Self::new(weights, "sama-true-z"))
+    /// `sama-true-z`: pi with z = mu(e) from the true e (privileged), from the bytes of a
+    /// weights file called `file`.
+    pub fn true_z(bytes: Arc<[u8]>, file: &str) -> Result<Self, PolicyError> {
+        Self::new(bytes, file, Some("sama-true-z"))
     }
 
     /// `sa`: pi on state and reference alone.
-    pub fn sa(weights: Arc<PolicyWeights>) -> Result<Self, PolicyError> {
-        if weights.mu.is_some() {
-            return Err(PolicyError::HasEncoder);
-        }
-        Ok(Self::new(weights, "sa"))
+    pub fn sa(bytes: Arc<[u8]>, file: &str) -> Result<Self, PolicyError> {
+        Self::new(bytes, file, Some("sa"))
     }
 
-    /// Either, by whether the weights have mu (what DAgger's student is).
-    pub fn student(weights: Arc<PolicyWeights>) -> Self {
-        let name = if weights.mu.is_some() {
-            "sama-true-z"
-        } else {
-            "sa"
-        };
-        Self::new(weights, name)
+    /// The student of DAgger: `sama-true-z` if the policy has mu, else `sa`.
+    pub fn student(bytes: Arc<[u8]>) -> Result<Self, PolicyError> {
+        Self::new(bytes, "<student>", None)
     }
 
-    /// The weights flown.
-    pub fn weights(&self) -> &PolicyWeights {
-        &self.weights
+    /// Rotor thrusts out.
+    pub fn n_act(&self) -> usize {
+        self.policy.n_act()
+    }
+
+    /// The student flying `weights` (serialized once; share the bytes to make many).
+    pub fn bytes_of(weights: &PolicyWeights) -> Result<Arc<[u8]>, WeightsError> {
+        Ok(weights.to_safetensors()?.into())
     }
 }
 
@@ -82,7 +92,7 @@ impl Controller for PolicyController {
     }
 
     fn access(&self) -> Access {
-        if self.weights.mu.is_some() {
+        if self.policy.n_latent() > 0 {
             Access::Privileged
         } else {
             Access::Observed
@@ -92,17 +102,21 @@ impl Controller for PolicyController {
     fn reset(&mut self) {}
 
     fn act(&mut self, obs: &Observation) -> RotorThrusts {
-        let w = &self.weights;
-        observation(obs.state, obs.reference, w.ref_frame, &mut self.obs);
-        if w.mu.is_some() {
+        observation(
+            obs.state,
+            obs.reference,
+            self.policy.ref_frame(),
+            &mut self.obs,
+        );
+        if self.policy.n_latent() > 0 {
             match obs.privileged {
                 Some(e) => environment(e, &mut self.env),
                 // the runner gives e to privileged controllers; without it there is no z
                 None => self.env.fill(f32::NAN),
             }
-            w.encode(&self.env, &mut self.ws, &mut self.z);
+            self.policy.encode(&self.env, &mut self.z);
         }
-        w.act(&self.obs, &self.z, &mut self.ws, &mut self.out);
+        self.policy.act(&self.obs, &self.z, &mut self.out);
         let mut a = RotorThrusts::zeros(self.out.len());
         for (t, v) in a.as_mut_slice().iter_mut().zip(&self.out) {
             *t = *v as f64;
@@ -111,7 +125,7 @@ impl Controller for PolicyController {
     }
 
     fn latent(&self) -> Option<Latent> {
-        if self.weights.mu.is_none() || self.z.len() != N_LATENT {
+        if self.z.len() != N_LATENT {
             return None;
         }
         let mut z = [0.0; N_LATENT];

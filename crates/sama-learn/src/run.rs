@@ -253,6 +253,11 @@ impl RunDir {
         )?)
     }
 
+    /// The bytes of `weights.safetensors` (what the learned controllers fly).
+    pub fn read_weights_bytes(&self) -> Result<Vec<u8>, LearnError> {
+        read(&self.weights_path())
+    }
+
     /// Rewrites `metrics.jsonl` with `lines`.
     pub fn write_metrics(&self, lines: &[IterationMetrics]) -> Result<(), LearnError> {
         let mut text = String::new();

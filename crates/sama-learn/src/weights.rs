@@ -1,5 +1,6 @@
-//! The learned networks as plain f32 arrays: their forward pass (no allocation per call), their
-//! normalization, and their safetensors file.
+//! The learned networks as plain f32 arrays, their normalization, and their safetensors file
+//! (which `sama-policy` flies: the forward pass lives there, once, for training's evaluation and
+//! for the flight controller alike).
 //!
 //! The file holds, in PyTorch's layout (`weight` is `[out, in]`), the tensors of
 //!
@@ -109,30 +110,6 @@ impl Dense {
             bias,
         }
     }
-
-    /// y = W x + b, then ReLU if `relu`.
-    #[inline]
-    pub fn forward(&self, x: &[f32], y: &mut [f32], relu: bool) {
-        for ((yo, row), b) in y
-            .iter_mut()
-            .zip(self.weight.chunks_exact(self.n_in))
-            .zip(&self.bias)
-        {
-            let mut acc = [0.0f32; 8];
-            let (head, tail) = row.split_at(row.len() - row.len() % 8);
-            let (xh, xt) = x[..self.n_in].split_at(head.len());
-            for (w8, x8) in head.chunks_exact(8).zip(xh.chunks_exact(8)) {
-                for i in 0..8 {
-                    acc[i] += w8[i] * x8[i];
-                }
-            }
-            let mut s = b + acc.iter().sum::<f32>();
-            for (w, xv) in tail.iter().zip(xt) {
-                s += w * xv;
-            }
-            *yo = if relu { s.max(0.0) } else { s };
-        }
-    }
 }
 
 /// A multilayer perceptron: ReLU after every layer but the last.
@@ -161,27 +138,6 @@ impl Mlp {
     /// Output width.
     pub fn n_out(&self) -> usize {
         self.layers[self.layers.len() - 1].n_out
-    }
-
-    /// The widest layer output (scratch size).
-    pub fn max_width(&self) -> usize {
-        self.layers.iter().map(|l| l.n_out).max().unwrap_or(0)
-    }
-
-    /// y = mlp(x), using `a` and `b` (each ≥ [`Mlp::max_width`]) as scratch.
-    pub fn forward(&self, x: &[f32], a: &mut [f32], b: &mut [f32], y: &mut [f32]) {
-        let n = self.layers.len();
-        let mut input_is_x = true;
-        for (i, layer) in self.layers.iter().enumerate() {
-            let last = i + 1 == n;
-            let (src, dst): (&[f32], &mut [f32]) = match (input_is_x, i % 2) {
-                (true, _) => (x, if last { &mut *y } else { &mut *a }),
-                (false, 1) => (&a[..], if last { &mut *y } else { &mut *b }),
-                (false, _) => (&b[..], if last { &mut *y } else { &mut *a }),
-            };
-            layer.forward(src, &mut dst[..layer.n_out], !last);
-            input_is_x = false;
-        }
     }
 }
 
@@ -265,14 +221,6 @@ impl Normalizer {
             *v = (*v - m) / s;
         }
     }
-
-    /// Undoes the normalization of `x` in place.
-    #[inline]
-    pub fn invert_in_place(&self, x: &mut [f32]) {
-        for ((v, m), s) in x.iter_mut().zip(&self.mean).zip(&self.std) {
-            *v = m + s * *v;
-        }
-    }
 }
 
 /// The Phase-1 policy: pi, and mu unless it is SA, with the normalizations.
@@ -338,38 +286,6 @@ impl PolicyWeights {
     /// Rotor thrusts out.
     pub fn n_act(&self) -> usize {
         self.pi.n_out()
-    }
-
-    /// Scratch buffers for [`PolicyWeights::act`].
-    pub fn workspace(&self) -> Workspace {
-        let w = self
-            .pi
-            .max_width()
-            .max(self.mu.as_ref().map_or(0, Mlp::max_width));
-        Workspace {
-            input: vec![0.0; self.pi.n_in()],
-            env: vec![0.0; N_ENV],
-            a: vec![0.0; w],
-            b: vec![0.0; w],
-        }
-    }
-
-    /// z = mu(e_n) into `z` (length [`PolicyWeights::n_latent`]); nothing for SA.
-    pub fn encode(&self, e: &[f32], ws: &mut Workspace, z: &mut [f32]) {
-        if let Some(mu) = &self.mu {
-            self.env_norm.apply(e, &mut ws.env);
-            mu.forward(&ws.env, &mut ws.a, &mut ws.b, z);
-        }
-    }
-
-    /// Rotor thrusts a = denorm(pi([o_n, z])) for observation `o` and latent `z` (ignored for
-    /// SA), into `out` (length [`PolicyWeights::n_act`]). No allocation.
-    pub fn act(&self, o: &[f32], z: &[f32], ws: &mut Workspace, out: &mut [f32]) {
-        let (on, zn) = ws.input.split_at_mut(N_OBS);
-        self.obs_norm.apply(o, on);
-        zn.copy_from_slice(&z[..zn.len()]);
-        self.pi.forward(&ws.input, &mut ws.a, &mut ws.b, out);
-        self.act_norm.invert_in_place(out);
     }
 
     /// The safetensors bytes of these weights (layout in the module docs).
@@ -582,13 +498,4 @@ impl fmt::Display for Architecture {
             self.pi_hidden, self.mu_hidden, self.n_latent, self.n_act
         )
     }
-}
-
-/// Scratch buffers of one policy (one per controller; nothing allocates per step).
-#[derive(Debug, Clone)]
-pub struct Workspace {
-    input: Vec<f32>,
-    env: Vec<f32>,
-    a: Vec<f32>,
-    b: Vec<f32>,
 }

@@ -23,34 +23,49 @@ fn random(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// The onboard forward pass (`sama-policy`, no_std, reading the safetensors bytes in place)
+/// equals burn's on the same weights.
 #[test]
-fn plain_forward_equals_burn() {
+fn onboard_forward_equals_burn() {
     for latent in [8, 0] {
         let mut rng = seeded_rng(3, 0);
-        let w = PolicyWeights::init(&arch(latent), RefFrame::Relative, "test", &mut rng);
+        let mut w = PolicyWeights::init(&arch(latent), RefFrame::Relative, "test", &mut rng);
+        w.obs_norm = Normalizer::fit(&random(50 * N_OBS, 7), N_OBS, &[0.0; N_OBS]);
+        w.act_norm = Normalizer::fit(&random(50 * 6, 8), 6, &[0.0; 6]);
         let rows = 5;
         let obs = random(rows * N_OBS, 1);
         let env = random(rows * N_ENV, 2);
         let device = training_device();
         let net = PolicyNet::from_weights(&w, &device);
+        // burn sees normalized inputs and gives normalized thrusts
+        let mut on = obs.clone();
+        for r in on.chunks_exact_mut(N_OBS) {
+            w.obs_norm.apply_in_place(r);
+        }
+        let mut en = env.clone();
+        for r in en.chunks_exact_mut(N_ENV) {
+            w.env_norm.apply_in_place(r);
+        }
         let out = net.forward(
-            Tensor::from_data(TensorData::new(obs.clone(), [rows, N_OBS]), &device),
-            Tensor::from_data(TensorData::new(env.clone(), [rows, N_ENV]), &device),
+            Tensor::from_data(TensorData::new(on, [rows, N_OBS]), &device),
+            Tensor::from_data(TensorData::new(en, [rows, N_ENV]), &device),
         );
         let burn: Vec<f32> = out.into_data().try_to_vec::<f32>().unwrap();
-        let mut ws = w.workspace();
+        let bytes = w.to_safetensors().unwrap();
+        let onboard = sama_policy::Policy::from_bytes(&bytes[..]).unwrap();
+        assert_eq!(onboard.n_latent(), latent);
         let mut z = vec![0.0; latent];
-        let mut a = vec![0.0; 6];
+        let mut a = [0.0f32; 6];
         for r in 0..rows {
-            w.encode(&env[r * N_ENV..(r + 1) * N_ENV], &mut ws, &mut z);
-            w.act(&obs[r * N_OBS..(r + 1) * N_OBS], &z, &mut ws, &mut a);
+            onboard.encode(&env[r * N_ENV..(r + 1) * N_ENV], &mut z);
+            onboard.act(&obs[r * N_OBS..(r + 1) * N_OBS], &z, &mut a);
             for j in 0..6 {
-                let d = (a[j] - burn[r * 6 + j]).abs();
+                let b = w.act_norm.mean[j] + w.act_norm.std[j] * burn[r * 6 + j];
+                let d = (a[j] - b).abs();
                 assert!(
-                    d < 1e-5,
-                    "latent {latent} row {r} out {j}: plain {} burn {}",
-                    a[j],
-                    burn[r * 6 + j]
+                    d < 1e-5 * b.abs().max(1.0),
+                    "latent {latent} row {r} out {j}: onboard {} burn {b}",
+                    a[j]
                 );
             }
         }
@@ -58,6 +73,18 @@ fn plain_forward_equals_burn() {
         let mut back = w.clone();
         net.write_into(&mut back);
         assert_eq!(back, w);
+
+        // every truncation and a flipped byte in the header give an error or a policy, never a
+        // panic
+        for cut in (0..bytes.len()).step_by(997) {
+            let _ = sama_policy::Policy::from_bytes(&bytes[..cut]);
+        }
+        let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        for k in (8..8 + header_len).step_by(7) {
+            let mut b = bytes.clone();
+            b[k] ^= 0x5a;
+            let _ = sama_policy::Policy::from_bytes(&b[..]);
+        }
     }
 }
 

@@ -3,7 +3,6 @@
 //! expert's ancillary law.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Arc;
 
 use sama_control::{Expert, RtmpcConfig};
 use sama_learn::collect::{collect_demo, collect_demos, CollectSetup, Demo};
@@ -191,6 +190,7 @@ fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
     )
     .unwrap();
     assert!(sa.weights.mu.is_none());
-    let flown = sama_learn::PolicyController::sa(Arc::new(sa.weights)).unwrap();
+    let flown = sama_learn::PolicyController::sa(sa.weights.to_safetensors().unwrap().into(), "sa")
+        .unwrap();
     assert_eq!(flown.name(), "sa");
 }

@@ -1,0 +1,154 @@
+//! # sama-policy
+//!
+//! What goes onboard: the learned policy a = pi([o_n, z]) with z = mu(e_n) (paper eq. 6–7) in
+//! f32, `#![no_std]`, with no allocation at all. [`Policy::from_bytes`] reads the run's
+//! `weights.safetensors` in place (the tensors stay in the byte buffer, read little-endian as
+//! they are used) and [`Policy::act`] computes one action with scratch on the stack.
+//!
+//! The observation o = [x (12), x_ref (300)] is built by [`observation`] exactly as training
+//! built it ([`RefFrame`]), so a flight controller needs only this crate and the file.
+
+#![no_std]
+
+mod json;
+mod net;
+
+pub use net::{Policy, PolicyError, MAX_WIDTH};
+
+/// Dimension of the state x (p, v, roll/pitch/yaw, ω).
+pub const N_STATE: usize = 12;
+/// Points of the reference window.
+pub const WINDOW_LEN: usize = 25;
+/// Dimension of the reference window x_ref (25 × 12).
+pub const N_REF: usize = WINDOW_LEN * N_STATE;
+/// Dimension of the observation o = [x, x_ref].
+pub const N_OBS: usize = N_STATE + N_REF;
+/// Dimension of e.
+pub const N_ENV: usize = 13;
+
+/// How the reference window enters the observation (the `ref_frame` of the weights file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RefFrame {
+    /// The window's positions minus the current position, and every horizontal vector (the
+    /// window's offsets and velocities, the vehicle's velocity) rotated by −ψ into the heading
+    /// frame.
+    Heading,
+    /// The window's positions minus the current position (velocities as they are).
+    Relative,
+    /// The window as the trajectory gives it (world frame).
+    Absolute,
+}
+
+impl RefFrame {
+    /// The name in files.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RefFrame::Heading => "heading",
+            RefFrame::Relative => "relative",
+            RefFrame::Absolute => "absolute",
+        }
+    }
+
+    /// The frame called `s`.
+    pub fn parse(s: &str) -> Option<Self> {
+        [RefFrame::Heading, RefFrame::Relative, RefFrame::Absolute]
+            .into_iter()
+            .find(|f| f.as_str() == s)
+    }
+}
+
+/// Writes o = [x, x_ref] into `out` ([`N_OBS`]) from the state `x` ([`N_STATE`]) and the
+/// reference window `window` ([`N_REF`], 25 points × (p, v, 0…) row-major, world frame).
+pub fn observation(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) {
+    out[..N_STATE].copy_from_slice(&x[..N_STATE]);
+    let o = &mut out[N_STATE..N_OBS];
+    o.copy_from_slice(&window[..N_REF]);
+    if frame == RefFrame::Absolute {
+        return;
+    }
+    for k in 0..WINDOW_LEN {
+        for j in 0..3 {
+            o[12 * k + j] -= x[j];
+        }
+    }
+    if frame == RefFrame::Heading {
+        let (s, c) = libm_sincos(x[8]);
+        let rotate = |v: &mut [f32]| {
+            let (a, b) = (v[0], v[1]);
+            v[0] = c * a + s * b;
+            v[1] = -s * a + c * b;
+        };
+        rotate(&mut out[3..5]);
+        for k in 0..WINDOW_LEN {
+            rotate(&mut out[N_STATE + 12 * k..N_STATE + 12 * k + 2]);
+            rotate(&mut out[N_STATE + 12 * k + 3..N_STATE + 12 * k + 5]);
+        }
+    }
+}
+
+/// sin and cos of an f32 without std: in f64, reduced to r ∈ [−π/4, π/4] by multiples of π/2,
+/// then the Taylor series of sin and cos to r¹⁷ and r¹⁶ (error below 1e-16 there, far under
+/// f32's resolution), rounded to f32. Training builds its observations with this same function.
+fn libm_sincos(a: f32) -> (f32, f32) {
+    use core::f64::consts::FRAC_PI_2;
+    // (−1)^n / (2n+1)! and (−1)^n / (2n)!, n = 0…8
+    const SIN: [f64; 9] = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+        -1.0 / 1_307_674_368_000.0,
+        1.0 / 355_687_428_096_000.0,
+    ];
+    const COS: [f64; 9] = [
+        1.0,
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+        1.0 / 20_922_789_888_000.0,
+    ];
+    let x = a as f64;
+    let q = x / FRAC_PI_2;
+    let k = (if q >= 0.0 { q + 0.5 } else { q - 0.5 }) as i64;
+    let r = x - k as f64 * FRAC_PI_2;
+    let r2 = r * r;
+    let (mut s, mut c) = (0.0, 0.0);
+    for n in (0..9).rev() {
+        s = s * r2 + SIN[n];
+        c = c * r2 + COS[n];
+    }
+    let (sr, cr) = (s * r, c);
+    let (sin, cos) = match k.rem_euclid(4) {
+        0 => (sr, cr),
+        1 => (cr, -sr),
+        2 => (-sr, -cr),
+        _ => (-cr, sr),
+    };
+    (sin as f32, cos as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+
+    #[test]
+    fn sincos_matches_std_to_f32_precision() {
+        let mut worst = 0.0f32;
+        for k in -20_000..=20_000 {
+            let a = k as f32 * 7.3e-4; // ±14.6 rad
+            let (s, c) = super::libm_sincos(a);
+            let (s0, c0) = (a as f64).sin_cos();
+            worst = worst
+                .max((s as f64 - s0).abs() as f32)
+                .max((c as f64 - c0).abs() as f32);
+        }
+        assert!(worst <= 1.2e-7, "worst error {worst}");
+    }
+}
