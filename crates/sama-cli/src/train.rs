@@ -10,11 +10,13 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use sama_learn::collect::{evaluate, CollectSetup};
-use sama_learn::phase1::{eval_seeds, run_phase1, IterationMetrics, Method, Progress};
-use sama_learn::{PolicyController, RunDir, TrainConfig};
+use sama_learn::collect::CollectSetup;
+use sama_learn::phase1::{
+    evaluate_student, final_eval_seeds, run_phase1, IterationMetrics, Method, Progress,
+};
+use sama_learn::{RunDir, TrainConfig};
 use sama_sim::error::read_text;
-use sama_sim::{Controller, Scenario, Trajectory, Vehicle};
+use sama_sim::{Scenario, Trajectory, Vehicle};
 
 /// Arguments of `sama train`.
 #[derive(Args, Debug)]
@@ -173,13 +175,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     run.write_weights(&outcome.weights)?;
 
     // final evaluation of the policy with the true z on fresh realizations
-    let policy = PolicyController::student(PolicyController::bytes_of(&outcome.weights)?)?;
-    let make = || -> Box<dyn Controller> { Box::new(policy.clone()) };
-    let seeds: Vec<u64> = eval_seeds(args.final_eval)
-        .iter()
-        .map(|s| s + 1000)
-        .collect();
-    let eval = evaluate(&vehicle, &scenario, &trajectory, &make, &seeds);
+    let seeds = final_eval_seeds(args.final_eval);
+    let eval = evaluate_student(&setup, &scenario, &outcome.weights, &seeds)?;
     let last = outcome.metrics.last();
     let summary = json!({
         "run": run.root().display().to_string(),

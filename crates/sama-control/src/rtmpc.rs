@@ -824,20 +824,22 @@ impl Expert {
 }
 
 impl Expert {
-    /// Tube-guided samples around the plan of the last action (paper §IV-B): for each δ ∈ Z in
-    /// `deltas`, the state x⁺ = x̌₀* + δ (world frame) and the expert's rotor thrusts there,
-    /// u⁺ = ǔ₀* + K δ mapped with the true allocation (arm) and mass of `e` at the tilt of
-    /// x⁺. None if the last action did not come from a fresh solve (fallback).
+    /// `n` tube-guided samples around the plan of the last action (paper §IV-B): for each δ
+    /// that `draw` gives from the tube's half-widths z (δ ∈ Z = [−z, z]), the state
+    /// x⁺ = x̌₀* + δ (world frame) and the expert's rotor thrusts there, u⁺ = ǔ₀* + K δ mapped
+    /// with the true allocation (arm) and mass of `e` at the tilt of x⁺. None if the last
+    /// action did not come from a fresh solve (fallback).
     pub fn tube_labels(
         &self,
         e: &EnvParams,
-        deltas: impl Iterator<Item = State>,
+        n: usize,
+        mut draw: impl FnMut(&State) -> State,
     ) -> Option<Vec<(State, RotorThrusts)>> {
         let tube = self.core.fresh_tube()?;
         Some(
-            deltas
-                .map(|d| {
-                    let (x, u) = tube.sample(&d);
+            (0..n)
+                .map(|_| {
+                    let (x, u) = tube.sample(&draw(tube.half_widths()));
                     (x, rotor_thrusts(&self.core.vehicle, e, &x, &u))
                 })
                 .collect(),

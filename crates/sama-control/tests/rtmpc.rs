@@ -94,10 +94,6 @@ fn scaled_u0_error(
         .fold(0.0, f64::max)
 }
 
-struct Oracle {
-    u: Vec<nalgebra::SVector<f64, NU>>,
-}
-
 /// u0 from Clarabel solving the four axis QPs separately. The split is exact, and Clarabel's
 /// relative tolerances then apply to each axis's own objective: on the whole QP the yaw axis
 /// contributes ~1e-9 of the objective and Clarabel leaves its torque off by up to ~3e-5 N m
@@ -143,7 +139,6 @@ fn riccati_ipm_matches_clarabel_on_closed_loop_qps() {
         let Some(oracle_u0) = per_axis_clarabel_u0(qp) else {
             continue;
         };
-        let oracle = Oracle { u: vec![oracle_u0] };
         assert_eq!(split.solve(qp), QpStatus::Solved);
         // Known defect (docs/expert.md): on a few of these QPs the coupled 12-state IPM falls
         // into a cycle of μ near 1e-5 with the residuals at 1e-13 and ends MaxIterations; the
@@ -153,9 +148,9 @@ fn riccati_ipm_matches_clarabel_on_closed_loop_qps() {
             coupled_stalls += 1;
             continue;
         }
-        let es = scaled_u0_error(qp, &split.inputs()[0], &oracle.u[0]);
+        let es = scaled_u0_error(qp, &split.inputs()[0], &oracle_u0);
         worst_split = worst_split.max(es);
-        worst_coupled = worst_coupled.max(scaled_u0_error(qp, &coupled.inputs()[0], &oracle.u[0]));
+        worst_coupled = worst_coupled.max(scaled_u0_error(qp, &coupled.inputs()[0], &oracle_u0));
         worst_split_vs_coupled = worst_split_vs_coupled.max(scaled_u0_error(
             qp,
             &split.inputs()[0],

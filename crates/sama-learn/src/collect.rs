@@ -107,12 +107,8 @@ impl Controller for Labeler {
             self.labels += 1;
             if self.n_augment > 0 {
                 let rng = &mut self.rng;
-                let (n, z) = match self.expert.core().fresh_tube() {
-                    Some(t) => (self.n_augment, *t.half_widths()),
-                    None => (0, State::zeros()),
-                };
-                let deltas = (0..n).map(|_| State::from_fn(|j, _| uniform(rng, -z[j], z[j])));
-                match self.expert.tube_labels(e, deltas) {
+                let uniform_in = |z: &State| State::from_fn(|j, _| uniform(rng, -z[j], z[j]));
+                match self.expert.tube_labels(e, self.n_augment, uniform_in) {
                     Some(samples) => {
                         for (x, a) in samples {
                             self.data.push_sample(&x, &self.vehicle.clip(a));

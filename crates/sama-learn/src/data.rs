@@ -11,7 +11,7 @@ use std::io::{Read, Write};
 
 use sama_sim::{EnvParams, RefWindow, RotorThrusts, State};
 
-use crate::features::{observation_f32, RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
+use crate::features::{RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
 
 /// Floats of one context: the reference window (world frame) and e.
 pub const CONTEXT_LEN: usize = N_REF + N_ENV;
@@ -81,7 +81,7 @@ impl Dataset {
     pub fn observation(&self, i: usize, frame: RefFrame, out: &mut [f32]) {
         let x = &self.states[N_STATE * i..N_STATE * (i + 1)];
         let c = self.context_of[i] as usize * CONTEXT_LEN;
-        observation_f32(x, &self.contexts[c..c + N_REF], frame, out);
+        sama_policy::observation(x, &self.contexts[c..c + N_REF], frame, out);
     }
 
     /// e of sample `i`.
@@ -107,13 +107,6 @@ impl Dataset {
             self.observation(i, frame, row);
         }
         out
-    }
-
-    /// e of all samples, row-major.
-    pub fn environments(&self) -> Vec<f32> {
-        (0..self.len())
-            .flat_map(|i| self.environment(i).to_vec())
-            .collect()
     }
 
     const MAGIC: &'static [u8; 8] = b"SAMADS01";
@@ -152,12 +145,19 @@ impl Dataset {
             u64::from_le_bytes(bytes[8 + 8 * k..16 + 8 * k].try_into().expect("8 bytes")) as usize
         };
         let (n_act, n_ctx, n) = (word(0), word(1), word(2));
-        let floats = n_ctx * CONTEXT_LEN + n * (N_STATE + n_act);
-        if bytes.len() != 32 + 4 * (floats + n) {
+        // checked: the counts come from the file
+        let sizes = n_ctx
+            .checked_mul(CONTEXT_LEN)
+            .zip(n_act.checked_add(N_STATE).and_then(|w| n.checked_mul(w)))
+            .and_then(|(a, b)| a.checked_add(b));
+        let expected = sizes.and_then(|f| f.checked_add(n)?.checked_mul(4)?.checked_add(32));
+        let (Some(floats), Some(expected)) = (sizes, expected) else {
+            return Err("corrupted header (sizes overflow)".into());
+        };
+        if bytes.len() != expected {
             return Err(format!(
-                "truncated: {} bytes, expected {}",
-                bytes.len(),
-                32 + 4 * (floats + n)
+                "truncated: {} bytes, expected {expected}",
+                bytes.len()
             ));
         }
         let body = &bytes[32..];

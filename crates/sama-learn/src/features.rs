@@ -8,16 +8,10 @@
 
 use sama_sim::{EnvParams, RefWindow, State, StateBounds, N_PARAMS, WINDOW_LEN};
 
-/// Dimension of the state x.
-pub const N_STATE: usize = 12;
-/// Dimension of the reference window x_ref (25 × 12).
-pub const N_REF: usize = WINDOW_LEN * 12;
-/// Dimension of the policy's observation [x, x_ref].
-pub const N_OBS: usize = N_STATE + N_REF;
-/// Dimension of e.
-pub const N_ENV: usize = N_PARAMS;
+pub use sama_policy::{RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
 
-pub use sama_policy::RefFrame;
+// sama-policy has no dependencies, so it states the sizes itself; they must be the simulator's
+const _: () = assert!(N_ENV == N_PARAMS && sama_policy::WINDOW_LEN == WINDOW_LEN);
 
 /// `ref_frame` in config files: `"heading"`, `"relative"` or `"absolute"`.
 pub(crate) mod ref_frame_serde {
@@ -50,14 +44,8 @@ pub fn observation(x: &State, window: &RefWindow, frame: RefFrame, out: &mut [f3
             w32[12 * k + j] = p[j] as f32;
         }
     }
-    observation_f32(&x32, &w32, frame, out);
-}
-
-/// [`observation`] from the state and the window already in f32 (the dataset stores them so):
-/// `sama_policy::observation`, the one implementation that training and the onboard policy
-/// share, so both paths give the same bits.
-pub fn observation_f32(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) {
-    sama_policy::observation(x, window, frame, out);
+    // the one implementation that the dataset and the onboard policy share (same bits)
+    sama_policy::observation(&x32, &w32, frame, out);
 }
 
 /// Writes e into `out` (length [`N_ENV`]).

@@ -331,6 +331,11 @@ pub fn eval_seeds(n: usize) -> Vec<u64> {
     (0..n as u64).map(|k| 1_000_000 + k).collect()
 }
 
+/// Seeds of the final evaluation of a run: realizations that no iteration was judged on.
+pub fn final_eval_seeds(n: usize) -> Vec<u64> {
+    (0..n as u64).map(|k| 1_001_000 + k).collect()
+}
+
 const INIT_STREAM: u64 = 0x696e_6974; // "init"
 const SHUFFLE_STREAM: u64 = 0x7368_7566_0000_0000; // "shuf"
 
@@ -390,7 +395,7 @@ pub fn run_phase1(
             &format!("iteration {it}: demonstrations"),
             demos.len() as u64,
         );
-        let student = PolicyController::student(PolicyController::bytes_of(&weights)?)?;
+        let student = PolicyController::student(&weights)?;
         let results = collect_demos(setup, &demos, Some(&student), &|| progress.advance(1));
         progress.finish();
         let mut fallback_labels = 0;
@@ -429,15 +434,7 @@ pub fn run_phase1(
         trainer.write_into(&mut weights);
         let train_s = t1.elapsed().as_secs_f64();
 
-        let policy = PolicyController::student(PolicyController::bytes_of(&weights)?)?;
-        let make = || -> Box<dyn Controller> { Box::new(policy.clone()) };
-        let eval: EvalSummary = evaluate(
-            setup.vehicle,
-            eval_scenario,
-            setup.trajectory,
-            &make,
-            &seeds,
-        );
+        let eval = evaluate_student(setup, eval_scenario, &weights, &seeds)?;
         let before = metrics.last().map_or(0.0, |m: &IterationMetrics| m.wall_s);
         let m = IterationMetrics {
             method: method.to_string(),
@@ -472,6 +469,25 @@ pub fn run_phase1(
         weights,
         metrics,
     })
+}
+
+/// The policy `weights` with the true z flown on realizations `seeds` of `scenario` (the
+/// per-iteration evaluation, and the final one of `sama train`).
+pub fn evaluate_student(
+    setup: &CollectSetup,
+    scenario: &Scenario,
+    weights: &PolicyWeights,
+    seeds: &[u64],
+) -> Result<EvalSummary, LearnError> {
+    let policy = PolicyController::student(weights)?;
+    let make = || -> Box<dyn Controller> { Box::new(policy.clone()) };
+    Ok(evaluate(
+        setup.vehicle,
+        scenario,
+        setup.trajectory,
+        &make,
+        seeds,
+    ))
 }
 
 /// `epochs` passes over `data` in minibatches shuffled by (seed, iteration, epoch); the mean

@@ -70,19 +70,15 @@ impl PolicyController {
         Self::new(bytes, file, Some("sa"))
     }
 
-    /// The student of DAgger: `sama-true-z` if the policy has mu, else `sa`.
-    pub fn student(bytes: Arc<[u8]>) -> Result<Self, PolicyError> {
-        Self::new(bytes, "<student>", None)
+    /// The student of DAgger (and of every evaluation during training) flying `weights`:
+    /// `sama-true-z` if the policy has mu, else `sa`. Clones share the bytes.
+    pub fn student(weights: &PolicyWeights) -> Result<Self, PolicyError> {
+        Self::new(weights.to_safetensors().into(), "<student>", None)
     }
 
     /// Rotor thrusts out.
     pub fn n_act(&self) -> usize {
         self.policy.n_act()
-    }
-
-    /// The student flying `weights` (serialized once; share the bytes to make many).
-    pub fn bytes_of(weights: &PolicyWeights) -> Result<Arc<[u8]>, WeightsError> {
-        Ok(weights.to_safetensors()?.into())
     }
 }
 

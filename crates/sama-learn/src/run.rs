@@ -84,25 +84,16 @@ impl TrainConfig {
     /// A user config (`sama train --config FILE`): the fields given replace the defaults.
     pub fn from_user_toml(text: &str, file: &str) -> Result<Self, sama_sim::ConfigError> {
         let f: TrainConfigFile = parse_toml(text, file)?;
-        let mut c = TrainConfig::defaults();
-        if let Some(v) = f.seed {
-            c.seed = v;
-        }
-        if let Some(v) = f.trajectory {
-            c.trajectory = v;
-        }
-        if let Some(v) = f.scenario {
-            c.scenario = v;
-        }
-        if let Some(v) = f.vehicle {
-            c.vehicle = v;
-        }
-        if let Some(v) = f.expert {
-            c.expert = v;
-        }
-        if let Some(v) = f.phase1 {
-            c.phase1 = v;
-        }
+        let d = TrainConfig::defaults();
+        let c = TrainConfig {
+            seed: f.seed.unwrap_or(d.seed),
+            trajectory: f.trajectory.unwrap_or(d.trajectory),
+            scenario: f.scenario.unwrap_or(d.scenario),
+            vehicle: f.vehicle.unwrap_or(d.vehicle),
+            expert: f.expert.unwrap_or(d.expert),
+            phase1: f.phase1.unwrap_or(d.phase1),
+            ..d
+        };
         c.validate(file)?;
         Ok(c)
     }
@@ -239,18 +230,7 @@ impl RunDir {
 
     /// Writes the policy to `weights.safetensors`.
     pub fn write_weights(&self, w: &PolicyWeights) -> Result<(), LearnError> {
-        write(&self.weights_path(), &w.to_safetensors()?)
-    }
-
-    /// Reads the policy from `weights.safetensors`.
-    pub fn read_weights(&self) -> Result<PolicyWeights, LearnError> {
-        let path = self.weights_path();
-        let bytes = read(&path)?;
-        Ok(PolicyWeights::from_safetensors(
-            &bytes,
-            &path.display().to_string(),
-            None,
-        )?)
+        write(&self.weights_path(), &w.to_safetensors())
     }
 
     /// The bytes of `weights.safetensors` (what the learned controllers fly).
@@ -332,7 +312,7 @@ impl CheckpointStore for RunDir {
             optimizer: format!("{stem}.adam"),
             data: format!("{stem}.data"),
         };
-        write(&dir.join(&index.weights), &c.weights.to_safetensors()?)?;
+        write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
         write(&dir.join(&index.optimizer), &c.optimizer)?;
         let mut bytes = Vec::new();
         c.data

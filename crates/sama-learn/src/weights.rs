@@ -289,7 +289,7 @@ impl PolicyWeights {
     }
 
     /// The safetensors bytes of these weights (layout in the module docs).
-    pub fn to_safetensors(&self) -> Result<Vec<u8>, WeightsError> {
+    pub fn to_safetensors(&self) -> Vec<u8> {
         let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
         let mut push = |name: String, shape: Vec<usize>, v: &[f32]| {
             named.push((
@@ -327,7 +327,7 @@ impl PolicyWeights {
             ("method".to_string(), self.method.clone()),
             ("activation".to_string(), "relu".to_string()),
         ]);
-        Ok(serialize_f32(named, meta))
+        serialize_f32(named, meta)
     }
 
     /// Weights from safetensors bytes; `file` names them in errors. The architecture is read

@@ -51,7 +51,7 @@ fn onboard_forward_equals_burn() {
             Tensor::from_data(TensorData::new(en, [rows, N_ENV]), &device),
         );
         let burn: Vec<f32> = out.into_data().try_to_vec::<f32>().unwrap();
-        let bytes = w.to_safetensors().unwrap();
+        let bytes = w.to_safetensors();
         let onboard = sama_policy::Policy::from_bytes(&bytes[..]).unwrap();
         assert_eq!(onboard.n_latent(), latent);
         let mut z = vec![0.0; latent];
@@ -93,7 +93,7 @@ fn safetensors_round_trip_and_bad_files() {
     let mut rng = seeded_rng(4, 0);
     let mut w = PolicyWeights::init(&arch(8), RefFrame::Relative, "sama-100-ft", &mut rng);
     w.obs_norm = Normalizer::fit(&random(10 * N_OBS, 5), N_OBS, &[0.0; N_OBS]);
-    let bytes = w.to_safetensors().unwrap();
+    let bytes = w.to_safetensors();
     let back = PolicyWeights::from_safetensors(&bytes, "w.safetensors", Some(&arch(8))).unwrap();
     assert_eq!(back, w);
 

@@ -103,7 +103,7 @@ fn tube_labels_follow_the_ancillary_law() {
         let (x0, _) = tube.sample(&sama_sim::State::zeros());
         // δ in the heading frame of the plan: yaw is 0 here, so the frames agree
         let delta = x - x0;
-        let labels = expert.tube_labels(&e, std::iter::once(delta)).unwrap();
+        let labels = expert.tube_labels(&e, 1, |_| delta).unwrap();
         let (xp, ap) = &labels[0];
         assert!((xp - x).norm() < 1e-12);
         for (u, v) in ap.as_slice().iter().zip(a.as_slice()) {
@@ -134,7 +134,7 @@ impl Progress for StopMidway {
 }
 
 fn weights_bits(w: &PolicyWeights) -> Vec<u8> {
-    w.to_safetensors().unwrap()
+    w.to_safetensors()
 }
 
 #[test]
@@ -190,7 +190,6 @@ fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
     )
     .unwrap();
     assert!(sa.weights.mu.is_none());
-    let flown = sama_learn::PolicyController::sa(sa.weights.to_safetensors().unwrap().into(), "sa")
-        .unwrap();
+    let flown = sama_learn::PolicyController::sa(sa.weights.to_safetensors().into(), "sa").unwrap();
     assert_eq!(flown.name(), "sa");
 }
