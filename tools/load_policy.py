@@ -3,8 +3,11 @@
     python tools/load_policy.py RUN_DIR [CHECK.json]
 
 pi and mu become nn.Sequential modules with the file's tensor names (pi.0.weight … pi.4.bias,
-mu.0.weight … mu.2.bias); the normalizations come along as plain tensors. With CHECK.json (from
-`sama` tests: inputs and the Rust outputs) it prints the largest difference.
+mu.0.weight … mu.2.bias), and phi (after Phase 2) a module with phi.mlp (Linear, ReLU, Linear,
+ReLU), phi.conv (3 × Conv1d(32, 32, 8, stride 4) with ReLU) and phi.head (Linear(128, 8)); the
+normalizations come along as plain tensors. With CHECK.json (from
+`cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
+the Rust outputs) it prints the largest differences.
 Needs: torch, safetensors.
 """
 import json
@@ -32,6 +35,27 @@ def sequential(tensors, prefix):
     return net
 
 
+class Phi(nn.Module):
+    """ẑ = head(flatten(conv(mlp(u).T))) over a history u [B, 400, 12 + rotors], newest row first."""
+
+    def __init__(self, tensors):
+        super().__init__()
+        c, d = tensors["phi.mlp.0.weight"].shape
+        n_latent = tensors["phi.head.weight"].shape[0]
+        self.mlp = nn.Sequential(nn.Linear(d, c), nn.ReLU(), nn.Linear(c, c), nn.ReLU())
+        self.conv = nn.Sequential(
+            nn.Conv1d(c, c, 8, stride=4), nn.ReLU(),
+            nn.Conv1d(c, c, 8, stride=4), nn.ReLU(),
+            nn.Conv1d(c, c, 8, stride=4), nn.ReLU(),
+        )
+        self.head = nn.Linear(4 * c, n_latent)
+        self.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
+
+    def forward(self, u):
+        h = self.mlp(u).transpose(1, 2)
+        return self.head(self.conv(h).flatten(1))
+
+
 class SamaPolicy(nn.Module):
     """a = act_mean + act_std * pi([(o - obs_mean) / obs_std, mu((e - env_mean) / env_std)])."""
 
@@ -42,6 +66,7 @@ class SamaPolicy(nn.Module):
             self.metadata = f.metadata()
         self.pi = sequential(t, "pi")
         self.mu = sequential(t, "mu") if "mu.0.weight" in t else None
+        self.phi = Phi(t) if "phi.mlp.0.weight" in t else None
         for name in ["obs", "env", "act"]:
             self.register_buffer(f"{name}_mean", t[f"norm.{name}.mean"])
             self.register_buffer(f"{name}_std", t[f"norm.{name}.std"])
@@ -52,6 +77,12 @@ class SamaPolicy(nn.Module):
             z = self.mu((env - self.env_mean) / self.env_std)
             o = torch.cat([o, z], dim=-1)
         return self.act_mean + self.act_std * self.pi(o)
+
+    def estimate(self, x_hist, a_hist):
+        """ẑ from states [B, 400, 12] and rotor thrusts [B, 400, rotors], newest first."""
+        u = torch.cat([(x_hist - self.obs_mean[:12]) / self.obs_std[:12],
+                       (a_hist - self.act_mean) / self.act_std], dim=-1)
+        return self.phi(u)
 
 
 if __name__ == "__main__":
@@ -64,3 +95,8 @@ if __name__ == "__main__":
             a = policy(torch.tensor(check["obs"]), torch.tensor(check["env"]))
         diff = (a - torch.tensor(check["act"])).abs().max().item()
         print(f"largest difference to sama's own forward pass: {diff:.3g} N")
+        if policy.phi is not None and "z_hat" in check:
+            with torch.no_grad():
+                z = policy.estimate(torch.tensor(check["x_hist"]), torch.tensor(check["a_hist"]))
+            diff = (z - torch.tensor(check["z_hat"])).abs().max().item()
+            print(f"phi: largest difference to sama's incremental ẑ: {diff:.3g}")

@@ -9,10 +9,12 @@ use serde::Serialize;
 use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
+use sama_learn::policy::latent_r2;
+use sama_learn::SamaController;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
     run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, Scenario,
-    Trajectory, Vehicle, DT_S, WINDOW_DT,
+    Trajectory, Vehicle, DT_S, N_LATENT, WINDOW_DT,
 };
 
 use crate::controllers;
@@ -65,6 +67,12 @@ struct SimulateSummary {
     steps: usize,
     wall_s: f64,
     csv: Option<String>,
+    /// `sama`: pooled R² of ẑ against z = mu(e) over the episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    latent_r2: Option<f64>,
+    /// `sama`: mean over the latent dimensions of their R².
+    #[serde(skip_serializing_if = "Option::is_none")]
+    latent_r2_per_dim: Option<f64>,
 }
 
 /// `sama simulate`: one episode.
@@ -76,13 +84,21 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let mut controller =
         controllers::build(&args.controller, &vehicle, &expert, args.run.as_deref())?;
 
+    // `sama` never sees e: z = mu(e) is filled into its log afterwards, for the CSV and R²
+    let probe = match args.controller.as_str() {
+        "sama" => {
+            let (bytes, file) = controllers::policy_bytes("sama", args.run.as_deref())?;
+            Some(SamaController::new(bytes, &file)?)
+        }
+        _ => None,
+    };
     let config = EpisodeConfig {
-        record: args.out.is_some(),
+        record: args.out.is_some() || probe.is_some(),
         ..EpisodeConfig::default()
     };
     let mut env = Environment::new(&scenario, &vehicle, args.seed);
     let start = Instant::now();
-    let episode = run_episode(
+    let mut episode = run_episode(
         &vehicle,
         &mut env,
         &trajectory,
@@ -90,6 +106,17 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         &config,
     );
     let wall_s = start.elapsed().as_secs_f64();
+    let mut r2 = None;
+    if let Some(p) = &probe {
+        p.log_true_latent(&mut episode.log);
+        let (mut z, mut z_hat) = (Vec::new(), Vec::new());
+        for l in episode.log.iter().filter_map(|r| r.latent) {
+            z.extend(l.z.iter().map(|v| *v as f32));
+            z_hat.extend(l.z_hat.iter().map(|v| *v as f32));
+        }
+        let (pooled, per_dim) = latent_r2(&z, &z_hat, N_LATENT);
+        r2 = Some((pooled, per_dim.iter().sum::<f64>() / N_LATENT as f64));
+    }
 
     if let Some(path) = &args.out {
         atomic_write(path, |w| write_csv(&episode.log, vehicle.rotor_count(), w))?;
@@ -112,6 +139,8 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         steps: s.steps,
         wall_s,
         csv: args.out.as_ref().map(|p| p.display().to_string()),
+        latent_r2: r2.map(|r| r.0),
+        latent_r2_per_dim: r2.map(|r| r.1),
     };
     eprintln!(
         "{} on {} / {} (seed {}): {}, APE {:.4} m, max error {:.4} m, {} violations, {} solver failures, {} steps in {:.3} s",
@@ -127,6 +156,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         s.steps,
         wall_s
     );
+    if let Some((pooled, per_dim)) = r2 {
+        eprintln!("ẑ against z = mu(e): R² {pooled:.3} (mean over dimensions {per_dim:.3})");
+    }
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
     }
@@ -340,6 +372,126 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
             serde_json::to_string(
                 &json!({ "trajectory": trajectory.name(), "scenario": scenario.name, "controllers": rows_out })
             )?
+        );
+    }
+    Ok(())
+}
+
+/// Arguments of `sama eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Run directory of the trained policy (`sama`, `sama-true-z`).
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Run directory of an SA policy (`sama train --method sa`), for controller `sa`.
+    #[arg(long)]
+    sa_run: Option<PathBuf>,
+    /// Trajectory: heart, eight, or a CSV file.
+    #[arg(long, default_value = "heart")]
+    trajectory: String,
+    /// Scenario name or TOML file.
+    #[arg(long, default_value = "wind")]
+    scenario: String,
+    /// Comma-separated controllers (default: sama, sama-true-z, expert, rtmpc-do, and sa with
+    /// --sa-run).
+    #[arg(long)]
+    controllers: Option<String>,
+    /// Episodes per controller: the realizations of seeds 0…N−1 (as `simulate --seed k`).
+    #[arg(long, default_value_t = 30)]
+    episodes: usize,
+    /// Vehicle: hexacopter, quadrotor, or a TOML file.
+    #[arg(long, default_value = "hexacopter")]
+    vehicle: String,
+    /// Expert (RTMPC) settings as TOML.
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `sama eval`: APE and robustness of each controller over the same seeded episodes (in
+/// parallel), and for `sama` the R² of ẑ against z = mu(e).
+pub fn eval(args: &EvalArgs) -> Result<()> {
+    let vehicle = Vehicle::resolve(&args.vehicle)?;
+    let scenario = Scenario::resolve(&args.scenario)?;
+    let trajectory = Trajectory::resolve(&args.trajectory)?;
+    let expert = load_expert_config(args.expert_config.as_deref())?;
+    let names: Vec<String> = match &args.controllers {
+        Some(list) => list
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .collect(),
+        None => {
+            let mut v: Vec<String> = ["sama", "sama-true-z", "expert", "rtmpc-do"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+            if args.sa_run.is_some() {
+                v.insert(2, "sa".into());
+            }
+            v
+        }
+    };
+    let seeds: Vec<u64> = (0..args.episodes as u64).collect();
+    let mut results = Vec::new();
+    for name in &names {
+        let run = if name == "sa" {
+            args.sa_run.as_deref().or(args.run.as_deref())
+        } else {
+            args.run.as_deref()
+        };
+        let proto = controllers::prototype(name, &vehicle, &expert, run)?;
+        let start = Instant::now();
+        let row = match &proto {
+            controllers::Prototype::Sama(c) => {
+                let setup = sama_learn::CollectSetup {
+                    vehicle: &vehicle,
+                    expert: &expert,
+                    scenario: &scenario,
+                    trajectory: &trajectory,
+                };
+                let bytes = c.policy().bytes().clone();
+                let r =
+                    sama_learn::phase2::rollouts(&setup, &scenario, &bytes, &seeds, false, &|| {})?;
+                let s = sama_learn::phase2::summarize(&r);
+                json!({
+                    "controller": name, "ape_mean_m": s.eval.ape_mean_m, "ape_std_m": s.eval.ape_std_m,
+                    "robustness": s.eval.robustness, "completed": s.eval.completed,
+                    "latent_r2": s.latent_r2, "latent_r2_per_dim": s.latent_r2_per_dim,
+                })
+            }
+            _ => {
+                let make = || proto.make();
+                let s = sama_learn::evaluate(&vehicle, &scenario, &trajectory, &make, &seeds);
+                json!({
+                    "controller": name, "ape_mean_m": s.ape_mean_m, "ape_std_m": s.ape_std_m,
+                    "robustness": s.robustness, "completed": s.completed,
+                })
+            }
+        };
+        eprintln!(
+            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
+            row["ape_mean_m"].as_f64().unwrap_or(f64::NAN),
+            row["ape_std_m"].as_f64().unwrap_or(f64::NAN),
+            100.0 * row["robustness"].as_f64().unwrap_or(f64::NAN),
+            match row.get("latent_r2") {
+                Some(r) => format!(", R² of ẑ {:.3}", r.as_f64().unwrap_or(f64::NAN)),
+                None => String::new(),
+            },
+            args.episodes,
+            start.elapsed().as_secs_f64()
+        );
+        results.push(row);
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&json!({
+                "trajectory": trajectory.name(), "scenario": scenario.name,
+                "episodes": args.episodes, "results": results,
+            }))?
         );
     }
     Ok(())

@@ -27,8 +27,11 @@ enum Command {
     Simulate(commands::SimulateArgs),
     /// Print the hover model, LQR design and allocation for a parameter vector.
     Inspect(commands::InspectArgs),
-    /// Train a policy: Phase 1 (DAgger with tube-guided augmentation) into a run directory.
+    /// Train a policy into a run directory: Phase 1 (DAgger with tube-guided augmentation from
+    /// the RTMPC expert), then Phase 2 (the adaptation module).
     Train(train::TrainArgs),
+    /// APE and robustness of each controller over seeded episodes (and R² of ẑ for sama).
+    Eval(commands::EvalArgs),
     /// Time each controller's action over one 10 s episode (paper Table III).
     Bench(commands::BenchArgs),
 }
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => commands::simulate(&args),
         Command::Inspect(args) => commands::inspect(&args),
         Command::Bench(args) => commands::bench(&args),
+        Command::Eval(args) => commands::eval(&args),
         Command::Train(args) => train::train(&args),
     };
     match result {

@@ -1,5 +1,6 @@
-//! `sama train`: Phase 1 (DAgger + tube-guided augmentation) into a run directory, with a
-//! progress bar per stage, a checkpoint per iteration and `--resume`.
+//! `sama train`: Phase 1 (DAgger + tube-guided augmentation from the RTMPC expert) and Phase 2
+//! (the adaptation module) into a run directory, with a progress bar per stage, a checkpoint
+//! per iteration and `--resume`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -14,6 +15,7 @@ use sama_learn::collect::CollectSetup;
 use sama_learn::phase1::{
     evaluate_student, final_eval_seeds, run_phase1, IterationMetrics, Method, Progress,
 };
+use sama_learn::phase2::{evaluate_sama, run_phase2};
 use sama_learn::{RunDir, TrainConfig};
 use sama_sim::error::read_text;
 use sama_sim::{Scenario, Trajectory, Vehicle};
@@ -21,8 +23,8 @@ use sama_sim::{Scenario, Trajectory, Vehicle};
 /// Arguments of `sama train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Training config (TOML: seed, trajectory, scenario, vehicle, [expert], [phase1]); flags
-    /// below override it.
+    /// Training config (TOML: seed, trajectory, scenario, vehicle, [expert], [phase1],
+    /// [phase2]); flags below override it.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Method: dagger, sama-25, sama-50, sama-100, sama-100-ft, sa.
@@ -40,14 +42,18 @@ pub struct TrainArgs {
     /// Demonstrations per DAgger iteration.
     #[arg(long)]
     demos: Option<usize>,
+    /// Phase-2 iterations (rollouts and updates of phi).
+    #[arg(long)]
+    phase2_iterations: Option<usize>,
     /// Run directory to create (default runs/<method>-<trajectory>-seed<N>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the run in this directory from its last finished iteration.
-    #[arg(long, conflicts_with_all = ["config", "method", "trajectory", "seed", "iterations", "demos", "out"])]
+    /// Continue the run in this directory from its last finished iteration (also: a run that
+    /// stopped after Phase 1 goes on with Phase 2).
+    #[arg(long, conflicts_with_all = ["config", "method", "trajectory", "seed", "iterations", "demos", "phase2_iterations", "out"])]
     resume: Option<PathBuf>,
-    /// Stop after this phase (1; Phase 2, the adaptation module, is not in this build yet).
-    #[arg(long, default_value_t = 1)]
+    /// Stop after this phase: 1 (pi and mu) or 2 (and the adaptation module phi).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
     phase: u8,
     /// Realizations of the training environment for the final evaluation.
     #[arg(long, default_value_t = 10)]
@@ -88,8 +94,15 @@ impl Progress for Bars {
     }
 
     fn iteration(&self, m: &IterationMetrics) {
+        let (what, runs, rows) = match m.phase {
+            2 => ("phase 2 iteration", "rollouts", "windows"),
+            _ => ("iteration", "demos", "samples"),
+        };
+        let r2 = m
+            .latent_r2
+            .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}"));
         eprintln!(
-            "iteration {}: {} demos, {} samples, loss {:.5}, eval APE {:.4} m, robustness {:.0} %, {:.1} s so far",
+            "{what} {}: {} {runs}, {} {rows}, loss {:.5}, eval APE {:.4} m, robustness {:.0} %{r2}, {:.1} s so far",
             m.iteration,
             m.demos,
             m.samples,
@@ -123,6 +136,9 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(n) = args.demos {
         c.phase1.demos_per_iteration = n;
     }
+    if let Some(n) = args.phase2_iterations {
+        c.phase2.iterations = n;
+    }
     c.validate("--config")?;
     Ok(c)
 }
@@ -136,11 +152,17 @@ fn default_out(c: &TrainConfig) -> PathBuf {
 
 /// `sama train`.
 pub fn train(args: &TrainArgs) -> Result<()> {
-    if args.phase != 1 {
-        bail!("--phase {}: this build trains Phase 1 (--phase 1); Phase 2, the adaptation module, is not implemented yet", args.phase);
-    }
     let (mut run, config) = match &args.resume {
-        Some(dir) => RunDir::open(dir)?,
+        Some(dir) => {
+            let (run, config) = RunDir::open(dir)?;
+            if args.phase == 1 && run.has_phase2() {
+                bail!(
+                    "{}: --phase 1: this run has gone on to Phase 2 already (its weights hold phi); resume it without --phase 1",
+                    run.root().display()
+                );
+            }
+            (run, config)
+        }
         None => {
             let config = resolve_config(args)?;
             let out = args.out.clone().unwrap_or_else(|| default_out(&config));
@@ -172,39 +194,103 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         bar: Mutex::new(None),
     };
     let outcome = run_phase1(&setup, p1, config.seed, &scenario, &mut run, &bars)?;
-    run.write_weights(&outcome.weights)?;
+    let phase1_s = outcome.metrics.last().map_or(0.0, |m| m.wall_s);
+    let phase1_demos = outcome.metrics.last().map_or(0, |m| m.demos);
+    let mut weights = outcome.weights;
+    let mut phase2 = serde_json::Value::Null;
+    let p2 = &config.phase2;
+    let adaptive = weights.mu.is_some();
+    if args.phase >= 2 && adaptive && p2.iterations > 0 {
+        eprintln!(
+            "Phase 2: phi from {} × {} rollouts in `{}`, pi and mu frozen",
+            p2.iterations, p2.rollouts_per_iteration, scenario.name
+        );
+        let o = run_phase2(
+            &setup,
+            p2,
+            &weights,
+            config.seed,
+            &scenario,
+            &mut run,
+            &bars,
+        )?;
+        weights = o.weights;
+        let last = o.metrics.last();
+        phase2 = json!({
+            "iterations": p2.iterations,
+            "rollouts": last.map_or(0, |m| m.demos),
+            "windows": o.windows,
+            "train_wall_s": last.map_or(0.0, |m| m.wall_s),
+        });
+    } else if args.phase >= 2 && !adaptive {
+        eprintln!("Phase 2 skipped: an SA policy has no latent to estimate");
+    }
+    run.write_weights(&weights)?;
 
-    // final evaluation of the policy with the true z on fresh realizations
+    // final evaluation on fresh realizations: pi with the true z, and sama with ẑ
     let seeds = final_eval_seeds(args.final_eval);
-    let eval = evaluate_student(&setup, &scenario, &outcome.weights, &seeds)?;
-    let last = outcome.metrics.last();
+    let eval = evaluate_student(&setup, &scenario, &weights, &seeds)?;
+    let eval_sama = match weights.phi {
+        Some(_) => Some(evaluate_sama(&setup, &scenario, &weights, &seeds)?),
+        None => None,
+    };
+    let controller = if weights.phi.is_some() {
+        "sama"
+    } else if adaptive {
+        "sama-true-z"
+    } else {
+        "sa"
+    };
     let summary = json!({
         "run": run.root().display().to_string(),
         "method": p1.method.to_string(),
         "trajectory": trajectory.name(),
         "scenario": scenario.name,
         "seed": config.seed,
-        "phase": 1,
+        "phase": if weights.phi.is_some() { 2 } else { 1 },
         "iterations": p1.iterations,
-        "demos": last.map_or(0, |m| m.demos),
+        "demos": phase1_demos,
         "samples": outcome.samples,
-        "train_wall_s": last.map_or(0.0, |m| m.wall_s),
+        "train_wall_s": phase1_s,
+        "phase2": phase2,
         "session_wall_s": start.elapsed().as_secs_f64(),
         "final_eval": eval,
-        "controller": if outcome.weights.mu.is_some() { "sama-true-z" } else { "sa" },
+        "final_eval_sama": eval_sama,
+        "controller": controller,
     });
     run.write_summary(&summary)?;
-    let controller = summary["controller"].as_str().unwrap_or("sama-true-z");
     eprintln!(
-        "done: {} (Phase 1 {:.1} s). Final evaluation over {} realizations of `{}`: APE {:.4} ± {:.4} m, robustness {:.0} %",
+        "done: {} (Phase 1 {:.1} s{}, this session {:.1} s)",
         run.root().display(),
-        last.map_or(0.0, |m| m.wall_s),
+        phase1_s,
+        match phase2.get("train_wall_s") {
+            Some(v) => format!(", Phase 2 {:.1} s", v.as_f64().unwrap_or(f64::NAN)),
+            None => String::new(),
+        },
+        start.elapsed().as_secs_f64()
+    );
+    eprintln!(
+        "final evaluation over {} realizations of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %",
         eval.episodes,
         scenario.name,
+        if adaptive {
+            "with the true z"
+        } else {
+            "sa (no latent)"
+        },
         eval.ape_mean_m,
         eval.ape_std_m,
         100.0 * eval.robustness
     );
+    if let Some(s) = &eval_sama {
+        eprintln!(
+            "                 sama (ẑ from phi): APE {:.4} ± {:.4} m, robustness {:.0} %, R² of ẑ {:.3}",
+            s.eval.ape_mean_m,
+            s.eval.ape_std_m,
+            100.0 * s.eval.robustness,
+            s.latent_r2
+        );
+    }
     eprintln!(
         "next: sama simulate --controller {controller} --run {} --trajectory {} --scenario wind",
         run.root().display(),

@@ -1,5 +1,6 @@
-//! `sama train` at a small size: the run directory, flying the result, a kill and `--resume`
-//! ending with the same weights, and bad input (unknown method, corrupted weights, a run of
+//! `sama train` at a small size (Phase 1 and Phase 2): the run directory, flying the result
+//! (`sama`, `sama-true-z`), kills in Phase 1 and in Phase 2 and `--resume` ending with the same
+//! weights, and bad input (unknown method, corrupted weights, a run of
 //! another format) as one-line errors.
 
 mod common;
@@ -21,7 +22,35 @@ epochs = 1
 eval_episodes = 1
 pi_hidden = 32
 mu_hidden = 16
+[phase2]
+iterations = 2
+rollouts_per_iteration = 2
+updates_per_iteration = 3
+chunks_per_batch = 2
+windows_per_chunk = 16
+eval_episodes = 1
 "#;
+
+/// Runs `sama args` and kills it (SIGKILL) as soon as `file` appears.
+fn kill_once(args: &[&str], file: &Path) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sama"))
+        .args(args)
+        .current_dir(repo_root())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !file.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(600),
+            "no {} appeared",
+            file.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
 
 fn train(dir: &Path, config: &Path) -> serde_json::Value {
     json(&sama(&[
@@ -59,7 +88,11 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 3);
+    assert_eq!(lines.len(), 5, "3 lines of Phase 1, 2 of Phase 2");
+    assert_eq!(lines[4]["phase"], 2);
+    assert!(lines[4]["latent_r2"].as_f64().is_some());
+    assert_eq!(summary["phase"], 2);
+    assert_eq!(summary["controller"], "sama");
     for key in [
         "method",
         "phase",
@@ -87,33 +120,56 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     ]));
     assert_eq!(flown["controller"], "sama-true-z");
     assert!(flown["ape_m"].as_f64().unwrap().is_finite());
+    let csv = root.join("sama.csv");
+    let flown = json(&sama(&[
+        "simulate",
+        "--controller",
+        "sama",
+        "--run",
+        straight.to_str().unwrap(),
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "wind",
+        "--out",
+        csv.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(flown["controller"], "sama");
+    assert!(flown["latent_r2"].as_f64().is_some());
+    // the log has z (from the logged e, through mu) and ẑ (from phi) at every step
+    let mut rd = csv::Reader::from_path(&csv).unwrap();
+    let header = rd.headers().unwrap().clone();
+    let (z1, zh1) = (
+        header.iter().position(|h| h == "z1").expect("z1 column"),
+        header
+            .iter()
+            .position(|h| h == "zhat1")
+            .expect("zhat1 column"),
+    );
+    for row in rd.records().take(50) {
+        let row = row.unwrap();
+        let (z, zh): (f64, f64) = (row[z1].parse().unwrap(), row[zh1].parse().unwrap());
+        assert!(z.is_finite() && zh.is_finite());
+    }
 
     // kill a second run once iteration 0 is checkpointed, then resume it
     let killed = root.join("killed");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sama"))
-        .args([
-            "train",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            killed.to_str().unwrap(),
-            "--final-eval",
-            "1",
-        ])
-        .current_dir(repo_root())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    while !killed.join("checkpoint/phase1.json").exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(600),
-            "no checkpoint appeared"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    let k = killed.to_str().unwrap();
+    let c = config.to_str().unwrap();
+    kill_once(
+        &["train", "--config", c, "--out", k, "--final-eval", "1"],
+        &killed.join("checkpoint/phase1.json"),
+    );
+    assert!(
+        !killed.join("summary.json").exists(),
+        "killed before the end"
+    );
+    // resume, and kill again in Phase 2
+    kill_once(
+        &["train", "--resume", k, "--final-eval", "1"],
+        &killed.join("checkpoint/phase2.json"),
+    );
     assert!(
         !killed.join("summary.json").exists(),
         "killed before the end"
@@ -164,6 +220,40 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
             straight.to_str().unwrap(),
         ],
         &["a run exists here already", "--resume"],
+    );
+
+    bad(
+        &[
+            "train",
+            "--resume",
+            straight.to_str().unwrap(),
+            "--phase",
+            "1",
+        ],
+        &["Phase 2 already", "without --phase 1"],
+    );
+    // a run whose weights end after Phase 1 cannot fly `sama`
+    let phase1_only = root.join("phase1-only");
+    std::fs::create_dir_all(&phase1_only).unwrap();
+    std::fs::copy(
+        straight.join("config.toml"),
+        phase1_only.join("config.toml"),
+    )
+    .unwrap();
+    std::fs::copy(
+        straight.join("checkpoint/phase1-2.safetensors"),
+        phase1_only.join("weights.safetensors"),
+    )
+    .unwrap();
+    bad(
+        &[
+            "simulate",
+            "--controller",
+            "sama",
+            "--run",
+            phase1_only.to_str().unwrap(),
+        ],
+        &["weights.safetensors", "needs the adaptation module phi"],
     );
 
     let corrupt = root.join("corrupt");

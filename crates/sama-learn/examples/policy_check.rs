@@ -4,7 +4,9 @@
 //! `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`
 //!
 //! The inputs are the observations o = [x, x_ref] (in the run's reference frame) and e at ten
-//! points of a heart flown by the expert in the nominal environment.
+//! points of a heart flown by the expert in the nominal environment; if the policy has phi,
+//! also three histories of that flight (400 states and rotor thrusts, newest first) and the ẑ
+//! that `sama-policy` computes incrementally for them.
 
 use sama_control::{Expert, RtmpcConfig};
 use sama_learn::features::{environment, observation, N_ENV, N_OBS};
@@ -45,7 +47,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         envs.push(e);
         acts.push(a);
     }
-    let doc = serde_json::json!({"obs": obs, "env": envs, "act": acts});
+    let mut doc = serde_json::json!({"obs": obs, "env": envs, "act": acts});
+    if w.has_phi() {
+        let log = &episode.log;
+        let x32 = |k: usize| -> Vec<f32> { log[k].x.iter().map(|v| *v as f32).collect() };
+        let a32 = |k: usize| -> Vec<f32> {
+            log[k]
+                .thrusts
+                .as_slice()
+                .iter()
+                .map(|v| *v as f32)
+                .collect()
+        };
+        let (mut xs, mut as_, mut zs) = (Vec::new(), Vec::new(), Vec::new());
+        let mut hist = Box::new(sama_policy::History::new());
+        w.phi_reset(&mut hist, &x32(0));
+        let mut z_hat = vec![0.0f32; w.n_latent()];
+        for t in 0..log.len() {
+            if [450, 2500, 4999].contains(&t) {
+                w.phi_estimate(&hist, &mut z_hat);
+                xs.push((0..400).map(|i| x32(t - 1 - i)).collect::<Vec<_>>());
+                as_.push((0..400).map(|i| a32(t - 1 - i)).collect::<Vec<_>>());
+                zs.push(z_hat.clone());
+            }
+            w.phi_push(&mut hist, &x32(t), &a32(t));
+        }
+        doc["x_hist"] = serde_json::json!(xs);
+        doc["a_hist"] = serde_json::json!(as_);
+        doc["z_hat"] = serde_json::json!(zs);
+    }
     std::fs::write(out, serde_json::to_string(&doc)?)?;
     eprintln!("{} samples written to {out}", acts.len());
     Ok(())

@@ -189,3 +189,206 @@ impl Trainer {
         Ok(t)
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// phi (Phase 2)
+
+use burn::tensor::module::conv1d;
+use burn::tensor::ops::ConvOptions;
+use sama_policy::{PHI_HISTORY, PHI_KERNEL, PHI_OUT_LEN, PHI_STRIDE};
+
+use crate::weights::{Conv1d, PhiWeights};
+
+/// Rows of the history that phi's convolutions read (0…339 of the 400, newest first): a chunk
+/// of `b` consecutive windows needs `b + PHI_SPAN − 1` rows.
+pub const PHI_SPAN: usize = {
+    let s = PHI_STRIDE;
+    // receptive field of D₃ (1 + 7·(1 + 4 + 16)) plus the head's reach back (3 · 64)
+    1 + (PHI_KERNEL - 1) * (1 + s + s * s) + (PHI_OUT_LEN - 1) * s * s * s
+};
+const _: () = assert!(PHI_SPAN == 340 && PHI_SPAN <= PHI_HISTORY);
+
+/// phi as a burn module. The convolutions' parameters are used two ways: with stride 4 on one
+/// window (the paper's network, [`PhiNet::forward_windows`]) and, for training, with stride 1
+/// and dilation 1, 4, 16 over a chunk of consecutive windows ([`PhiNet::forward_chunks`]),
+/// which computes every window of the chunk at once from shared per-step features.
+#[derive(Module, Debug)]
+pub struct PhiNet {
+    mlp: Vec<Linear>,
+    conv_w: Vec<Param<Tensor<3>>>,
+    conv_b: Vec<Param<Tensor<1>>>,
+    head: Linear,
+}
+
+const PHI_ID: u64 = 1000;
+
+impl PhiNet {
+    /// The modules holding `w` on `device`.
+    pub fn from_weights(w: &PhiWeights, device: &Device) -> Self {
+        let conv_w = (w.conv.iter().enumerate())
+            .map(|(i, c)| {
+                let t = TensorData::new(c.weight.clone(), [c.c_out, c.c_in, c.kernel]);
+                param(Tensor::from_data(t, device), PHI_ID + 2 * i as u64)
+            })
+            .collect();
+        let conv_b = (w.conv.iter().enumerate())
+            .map(|(i, c)| {
+                let t = TensorData::new(c.bias.clone(), [c.c_out]);
+                param(Tensor::from_data(t, device), PHI_ID + 2 * i as u64 + 1)
+            })
+            .collect();
+        PhiNet {
+            mlp: (w.mlp.iter().enumerate())
+                .map(|(i, d)| to_linear(d, PHI_ID / 2 + 10 + i as u64, device))
+                .collect(),
+            conv_w,
+            conv_b,
+            head: to_linear(&w.head, PHI_ID / 2 + 20, device),
+        }
+    }
+
+    /// The networks as plain weights.
+    pub fn to_weights(&self) -> PhiWeights {
+        let conv = (self.conv_w.iter().zip(&self.conv_b))
+            .map(|(w, b)| {
+                let [c_out, c_in, kernel] = w.val().dims();
+                Conv1d {
+                    c_in,
+                    c_out,
+                    kernel,
+                    stride: PHI_STRIDE,
+                    weight: w.val().into_data().try_to_vec::<f32>().expect("f32"),
+                    bias: b.val().into_data().try_to_vec::<f32>().expect("f32"),
+                }
+            })
+            .collect();
+        PhiWeights {
+            mlp: self.mlp.iter().map(to_dense).collect(),
+            conv,
+            head: to_dense(&self.head),
+        }
+    }
+
+    /// Per-step features h = ReLU(W₂ ReLU(W₁ u + b₁) + b₂) of `u` `[n, len, 18]`, as
+    /// `[n, 32, len]` (channels first, for the convolutions).
+    fn project(&self, u: Tensor<3>) -> Tensor<3> {
+        let [n, len, d] = u.dims();
+        let mut h = u.reshape([n * len, d]);
+        for l in &self.mlp {
+            h = relu(l.forward(h));
+        }
+        let c = h.dims()[1];
+        h.reshape([n, len, c]).swap_dims(1, 2)
+    }
+
+    fn conv(&self, l: usize, x: Tensor<3>, stride: usize, dilation: usize) -> Tensor<3> {
+        let opts = ConvOptions::new([stride], [0], [dilation], 1);
+        relu(conv1d(
+            x,
+            self.conv_w[l].val(),
+            Some(self.conv_b[l].val()),
+            opts,
+        ))
+    }
+
+    /// ẑ for whole windows `[b, 400, 18]` (newest row first): the paper's network, exactly as
+    /// PyTorch computes it. Used to check [`PhiNet::forward_chunks`] and `sama-policy`.
+    pub fn forward_windows(&self, windows: Tensor<3>) -> Tensor<2> {
+        let mut x = self.project(windows);
+        for l in 0..self.conv_w.len() {
+            x = self.conv(l, x, PHI_STRIDE, 1);
+        }
+        let [b, c, len] = x.dims();
+        self.head.forward(x.reshape([b, c * len]))
+    }
+
+    /// ẑ for every window of `n` chunks: `rows` `[n, b + PHI_SPAN − 1, 18]` holds, per chunk, the
+    /// history rows newest first, so that the window starting at row `u` is rows u…u+339 (its
+    /// rows 340…399 are not read). Returns `[n · b, latent]`, chunk-major, window u = 0…b−1.
+    ///
+    /// Layer l with stride 4 on each window is layer l with stride 1 and dilation 4^l on the
+    /// chunk, read every 4^l: the per-step MLP and every convolution are computed once per row
+    /// instead of once per window.
+    pub fn forward_chunks(&self, rows: Tensor<3>) -> Tensor<2> {
+        let [n, len, _] = rows.dims();
+        let b = len + 1 - PHI_SPAN;
+        let mut x = self.project(rows);
+        let mut dil = 1;
+        for l in 0..self.conv_w.len() {
+            x = self.conv(l, x, 1, dil);
+            dil *= PHI_STRIDE;
+        }
+        // window u reads D₃ at u + 64 k, k = 0…3; flatten as PyTorch ([c, k] → c · 4 + k)
+        let c = x.dims()[1];
+        let taps: Vec<Tensor<3>> = (0..PHI_OUT_LEN)
+            .map(|k| x.clone().narrow(2, k * dil, b))
+            .collect();
+        let flat = Tensor::stack::<4>(taps, 3) // [n, c, b, 4]
+            .permute([0, 2, 1, 3]) // [n, b, c, 4]
+            .reshape([n * b, c * PHI_OUT_LEN]);
+        self.head.forward(flat)
+    }
+}
+
+/// Adam (lr from the config) over phi, with pi and mu frozen (they are not in it): the MSE
+/// between ẑ and z = mu(e) (paper §III-B Phase 2).
+pub struct PhiTrainer {
+    net: PhiNet,
+    optim: ModuleOptimizer,
+    device: Device,
+    lr: f64,
+}
+
+impl PhiTrainer {
+    /// A trainer starting from `w`; Adam's state from `optimizer` bytes if given.
+    pub fn new(w: &PhiWeights, lr: f64, optimizer: Option<Vec<u8>>) -> Result<Self, String> {
+        let device = training_device();
+        let mut optim = AdamConfig::new().init();
+        if let Some(bytes) = optimizer {
+            optim = optim
+                .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+                .map_err(|e| format!("{e:?}"))?;
+        }
+        Ok(PhiTrainer {
+            net: PhiNet::from_weights(w, &device),
+            optim,
+            device,
+            lr,
+        })
+    }
+
+    /// One Adam step on `n` chunks: `rows` `[n, len, d]` (see [`PhiNet::forward_chunks`]),
+    /// `z` `[n · (len − 339), latent]` in the same order. Returns the batch MSE.
+    pub fn step(&mut self, rows: Vec<f32>, n: usize, d: usize, z: Vec<f32>) -> f64 {
+        let len = rows.len() / (n * d);
+        let b = len + 1 - PHI_SPAN;
+        let nz = z.len() / (n * b);
+        let x = Tensor::<3>::from_data(TensorData::new(rows, [n, len, d]), &self.device);
+        let target = Tensor::<2>::from_data(TensorData::new(z, [n * b, nz]), &self.device);
+        let loss = (self.net.forward_chunks(x) - target).powi_scalar(2).mean();
+        let value = loss.clone().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        let empty = PhiNet {
+            mlp: Vec::new(),
+            conv_w: Vec::new(),
+            conv_b: Vec::new(),
+            head: self.net.head.clone(),
+        };
+        let net = std::mem::replace(&mut self.net, empty);
+        self.net = self.optim.step(self.lr, net, grads);
+        value
+    }
+
+    /// The current phi.
+    pub fn weights(&self) -> PhiWeights {
+        self.net.to_weights()
+    }
+
+    /// Adam's state as bytes (for the checkpoint).
+    pub fn optimizer_bytes(&self) -> Result<Vec<u8>, String> {
+        self.optim
+            .into_bytes()
+            .map(|b| b.to_vec())
+            .map_err(|e| format!("{e:?}"))
+    }
+}

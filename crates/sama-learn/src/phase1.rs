@@ -166,30 +166,17 @@ impl Default for Phase1Config {
 impl Phase1Config {
     /// Checks the rules of every field; `file` names the config in the error.
     pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
-        let positive = [
-            ("phase1.demos_per_iteration", self.demos_per_iteration),
-            ("phase1.epochs_first", self.epochs_first),
-            ("phase1.batch_size", self.batch_size),
-            ("phase1.pi_hidden", self.pi_hidden),
-            ("phase1.mu_hidden", self.mu_hidden),
-        ];
-        for (field, v) in positive {
-            if v == 0 {
-                return Err(sama_sim::ConfigError::invalid(
-                    file,
-                    field,
-                    "must be at least 1, got 0",
-                ));
-            }
-        }
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return Err(sama_sim::ConfigError::invalid(
-                file,
-                "phase1.learning_rate",
-                format!("must be positive and finite, got {}", self.learning_rate),
-            ));
-        }
-        Ok(())
+        check_positive(
+            file,
+            &[
+                ("phase1.demos_per_iteration", self.demos_per_iteration),
+                ("phase1.epochs_first", self.epochs_first),
+                ("phase1.batch_size", self.batch_size),
+                ("phase1.pi_hidden", self.pi_hidden),
+                ("phase1.mu_hidden", self.mu_hidden),
+            ],
+        )?;
+        check_learning_rate(file, "phase1.learning_rate", self.learning_rate)
     }
 
     /// The networks' widths for this config on a vehicle with `n_act` rotors.
@@ -208,6 +195,38 @@ impl Phase1Config {
                 0
             },
         }
+    }
+}
+
+/// Each `(field, value)` must be at least 1.
+pub(crate) fn check_positive(
+    file: &str,
+    fields: &[(&str, usize)],
+) -> Result<(), sama_sim::ConfigError> {
+    match fields.iter().find(|(_, v)| *v == 0) {
+        Some((field, _)) => Err(sama_sim::ConfigError::invalid(
+            file,
+            *field,
+            "must be at least 1, got 0",
+        )),
+        None => Ok(()),
+    }
+}
+
+/// A learning rate must be positive and finite.
+pub(crate) fn check_learning_rate(
+    file: &str,
+    field: &str,
+    lr: f64,
+) -> Result<(), sama_sim::ConfigError> {
+    if lr > 0.0 && lr.is_finite() {
+        Ok(())
+    } else {
+        Err(sama_sim::ConfigError::invalid(
+            file,
+            field,
+            format!("must be positive and finite, got {lr}"),
+        ))
     }
 }
 
@@ -238,6 +257,9 @@ pub struct IterationMetrics {
     pub train_s: f64,
     /// Labelled steps whose expert call fell back (no tube samples there).
     pub fallback_labels: usize,
+    /// Phase 2: pooled R² of ẑ against z on the evaluation realizations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latent_r2: Option<f64>,
 }
 
 /// The state after a finished iteration: everything a resumed run needs.
@@ -449,6 +471,7 @@ pub fn run_phase1(
             collect_s,
             train_s,
             fallback_labels,
+            latent_r2: None,
         };
         progress.iteration(&m);
         metrics.push(m);
@@ -561,6 +584,19 @@ fn train_epochs(
 pub struct MemoryStore {
     /// The latest checkpoint saved.
     pub latest: Option<Checkpoint>,
+    /// The latest Phase-2 checkpoint saved.
+    pub latest_phase2: Option<crate::phase2::Phase2Checkpoint>,
+}
+
+impl crate::phase2::Phase2Store for MemoryStore {
+    fn load_phase2(&mut self) -> Result<Option<crate::phase2::Phase2Checkpoint>, LearnError> {
+        Ok(self.latest_phase2.clone())
+    }
+
+    fn save_phase2(&mut self, c: &crate::phase2::Phase2Checkpoint) -> Result<(), LearnError> {
+        self.latest_phase2 = Some(c.clone());
+        Ok(())
+    }
 }
 
 impl CheckpointStore for MemoryStore {

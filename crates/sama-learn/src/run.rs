@@ -9,6 +9,9 @@
 //! DIR/summary.json           written when the run ends
 //! DIR/checkpoint/phase1.json the last finished iteration and its files:
 //! DIR/checkpoint/phase1-<k>.{safetensors,adam,data}
+//! DIR/checkpoint/phase2.json the last finished Phase-2 iteration and its files:
+//! DIR/checkpoint/phase2-<k>.{safetensors,adam}, phase2-data-<j>.bin (the rollouts of
+//!                            iteration j, one file per iteration, all kept)
 //! ```
 //!
 //! Every file is written atomically, and the checkpoint's index last, so a kill at any point
@@ -23,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::Dataset;
 use crate::phase1::{Checkpoint, CheckpointStore, IterationMetrics, LearnError, Phase1Config};
+use crate::phase2::{Phase2Checkpoint, Phase2Config, Phase2Store, Rollouts};
 use crate::weights::PolicyWeights;
 
 /// The version of the run directory layout; a directory of another version is refused.
@@ -49,6 +53,9 @@ pub struct TrainConfig {
     pub expert: RtmpcConfig,
     /// Phase 1.
     pub phase1: Phase1Config,
+    /// Phase 2.
+    #[serde(default)]
+    pub phase2: Phase2Config,
 }
 
 impl TrainConfig {
@@ -64,6 +71,7 @@ impl TrainConfig {
             vehicle: "hexacopter".into(),
             expert: RtmpcConfig::default(),
             phase1: Phase1Config::default(),
+            phase2: Phase2Config::default(),
         }
     }
 }
@@ -78,6 +86,7 @@ struct TrainConfigFile {
     vehicle: Option<String>,
     expert: Option<RtmpcConfig>,
     phase1: Option<Phase1Config>,
+    phase2: Option<Phase2Config>,
 }
 
 impl TrainConfig {
@@ -92,6 +101,7 @@ impl TrainConfig {
             vehicle: f.vehicle.unwrap_or(d.vehicle),
             expert: f.expert.unwrap_or(d.expert),
             phase1: f.phase1.unwrap_or(d.phase1),
+            phase2: f.phase2.unwrap_or(d.phase2),
             ..d
         };
         c.validate(file)?;
@@ -101,7 +111,8 @@ impl TrainConfig {
     /// Checks every section's rules.
     pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
         self.expert.validate(file)?;
-        self.phase1.validate(file)
+        self.phase1.validate(file)?;
+        self.phase2.validate(file)
     }
 }
 
@@ -137,6 +148,16 @@ struct CheckpointIndex {
     weights: String,
     optimizer: String,
     data: String,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Phase2Index {
+    format: u32,
+    iteration: usize,
+    weights: String,
+    optimizer: String,
+    data: Vec<String>,
 }
 
 impl RunDir {
@@ -224,6 +245,42 @@ impl RunDir {
         self.root.join("summary.json")
     }
 
+    /// The checkpoint index `name`, if written, checked for this run format.
+    fn read_index<T: serde::de::DeserializeOwned>(
+        &self,
+        name: &str,
+        format: impl Fn(&T) -> u32,
+    ) -> Result<Option<T>, LearnError> {
+        let path = self.checkpoint_dir().join(name);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let index: T = serde_json::from_slice(&read(&path)?)
+            .map_err(|e| file_err(&path, format!("not a checkpoint index: {e}")))?;
+        if format(&index) != RUN_FORMAT {
+            return Err(file_err(
+                &path,
+                format!("checkpoint format {} is not {RUN_FORMAT}", format(&index)),
+            ));
+        }
+        Ok(Some(index))
+    }
+
+    /// The policy in checkpoint file `name`.
+    fn read_checkpoint_weights(&self, name: &str) -> Result<PolicyWeights, LearnError> {
+        let path = self.checkpoint_dir().join(name);
+        Ok(PolicyWeights::from_safetensors(
+            &read(&path)?,
+            &path.display().to_string(),
+            None,
+        )?)
+    }
+
+    /// Whether Phase 2 has checkpointed an iteration here.
+    pub fn has_phase2(&self) -> bool {
+        self.checkpoint_dir().join("phase2.json").exists()
+    }
+
     fn checkpoint_dir(&self) -> PathBuf {
         self.root.join("checkpoint")
     }
@@ -251,6 +308,26 @@ impl RunDir {
         write(&self.metrics_path(), text.as_bytes())
     }
 
+    /// The lines of `metrics.jsonl` of `phase` up to `last` (a line past the checkpoint is from
+    /// an iteration that did not finish).
+    fn read_metrics(&self, phase: u8, last: usize) -> Result<Vec<IterationMetrics>, LearnError> {
+        let mpath = self.metrics_path();
+        if !mpath.exists() {
+            return Ok(Vec::new());
+        }
+        let all = read(&mpath)?
+            .split(|b| *b == b'\n')
+            .filter(|l| !l.is_empty())
+            .map(|l| {
+                serde_json::from_slice(l).map_err(|e| file_err(&mpath, format!("bad line: {e}")))
+            })
+            .collect::<Result<Vec<IterationMetrics>, _>>()?;
+        Ok(all
+            .into_iter()
+            .filter(|m| m.phase == phase && m.iteration <= last)
+            .collect())
+    }
+
     /// Writes `summary.json`.
     pub fn write_summary(&self, summary: &serde_json::Value) -> Result<(), LearnError> {
         let text = serde_json::to_string_pretty(summary)
@@ -261,38 +338,16 @@ impl RunDir {
 
 impl CheckpointStore for RunDir {
     fn load(&mut self) -> Result<Option<Checkpoint>, LearnError> {
-        let index_path = self.checkpoint_dir().join("phase1.json");
-        if !index_path.exists() {
+        let Some(index) = self.read_index::<CheckpointIndex>("phase1.json", |i| i.format)? else {
             return Ok(None);
-        }
-        let index: CheckpointIndex = serde_json::from_slice(&read(&index_path)?)
-            .map_err(|e| file_err(&index_path, format!("not a checkpoint index: {e}")))?;
-        if index.format != RUN_FORMAT {
-            return Err(file_err(
-                &index_path,
-                format!("checkpoint format {} is not {RUN_FORMAT}", index.format),
-            ));
-        }
+        };
         let dir = self.checkpoint_dir();
-        let wpath = dir.join(&index.weights);
-        let weights =
-            PolicyWeights::from_safetensors(&read(&wpath)?, &wpath.display().to_string(), None)?;
+        let weights = self.read_checkpoint_weights(&index.weights)?;
         let optimizer = read(&dir.join(&index.optimizer))?;
         let dpath = dir.join(&index.data);
         let data =
             Dataset::read(&mut read(&dpath)?.as_slice()).map_err(|rule| file_err(&dpath, rule))?;
-        let mpath = self.metrics_path();
-        let metrics = read(&mpath)?
-            .split(|b| *b == b'\n')
-            .filter(|l| !l.is_empty())
-            .map(|l| {
-                serde_json::from_slice(l).map_err(|e| file_err(&mpath, format!("bad line: {e}")))
-            })
-            .collect::<Result<Vec<IterationMetrics>, _>>()?;
-        let metrics: Vec<IterationMetrics> = metrics
-            .into_iter()
-            .filter(|m| m.iteration <= index.iteration)
-            .collect();
+        let metrics = self.read_metrics(1, index.iteration)?;
         Ok(Some(Checkpoint {
             iteration: index.iteration,
             weights,
@@ -327,6 +382,72 @@ impl CheckpointStore for RunDir {
         if c.iteration > 0 {
             for ext in ["safetensors", "adam", "data"] {
                 let _ = std::fs::remove_file(dir.join(format!("phase1-{}.{ext}", c.iteration - 1)));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Phase2Store for RunDir {
+    fn load_phase2(&mut self) -> Result<Option<Phase2Checkpoint>, LearnError> {
+        let Some(index) = self.read_index::<Phase2Index>("phase2.json", |i| i.format)? else {
+            return Ok(None);
+        };
+        let dir = self.checkpoint_dir();
+        let weights = self.read_checkpoint_weights(&index.weights)?;
+        let optimizer = read(&dir.join(&index.optimizer))?;
+        let mut data: Option<Rollouts> = None;
+        for name in &index.data {
+            let path = dir.join(name);
+            let part = Rollouts::from_bytes(&read(&path)?).map_err(|rule| file_err(&path, rule))?;
+            match &mut data {
+                None => data = Some(part),
+                Some(d) if d.row_len == part.row_len => d.append(&part),
+                Some(_) => {
+                    return Err(file_err(&path, "rows of another width than the first file"))
+                }
+            }
+        }
+        let data = data.unwrap_or_else(|| Rollouts::new(0));
+        let new_from = data.count();
+        Ok(Some(Phase2Checkpoint {
+            iteration: index.iteration,
+            metrics: self.read_metrics(2, index.iteration)?,
+            weights,
+            optimizer,
+            data,
+            new_from,
+        }))
+    }
+
+    fn save_phase2(&mut self, c: &Phase2Checkpoint) -> Result<(), LearnError> {
+        let dir = self.checkpoint_dir();
+        let stem = format!("phase2-{}", c.iteration);
+        let data: Vec<String> = (0..=c.iteration)
+            .map(|k| format!("phase2-data-{k}.bin"))
+            .collect();
+        let index = Phase2Index {
+            format: RUN_FORMAT,
+            iteration: c.iteration,
+            weights: format!("{stem}.safetensors"),
+            optimizer: format!("{stem}.adam"),
+            data,
+        };
+        write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
+        write(&dir.join(&index.optimizer), &c.optimizer)?;
+        write(
+            &dir.join(&index.data[c.iteration]),
+            &c.data.since(c.new_from).to_bytes(),
+        )?;
+        let mut lines = self.read_metrics(1, usize::MAX)?;
+        lines.extend(c.metrics.iter().cloned());
+        self.write_metrics(&lines)?;
+        self.write_weights(&c.weights)?;
+        let json = serde_json::to_vec_pretty(&index).map_err(|e| file_err(&dir, e.to_string()))?;
+        write(&dir.join("phase2.json"), &json)?;
+        if c.iteration > 0 {
+            for ext in ["safetensors", "adam"] {
+                let _ = std::fs::remove_file(dir.join(format!("phase2-{}.{ext}", c.iteration - 1)));
             }
         }
         Ok(())

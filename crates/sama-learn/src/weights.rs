@@ -12,7 +12,14 @@
 //! norm.obs.mean, norm.obs.std   (312)  o_n = (o − mean) / std
 //! norm.env.mean, norm.env.std   (13)   e_n = (e − mean) / std
 //! norm.act.mean, norm.act.std   (6)    a = mean + std · pi(o_n, z)
+//! phi.mlp.0, phi.mlp.2          Linear(18, 32), ReLU, Linear(32, 32), ReLU   (after Phase 2)
+//! phi.conv.0, .2, .4            Conv1d(32, 32, 8, stride 4), ReLU after each
+//! phi.head                      Linear(128, 8)
 //! ```
+//!
+//! phi reads a history `[400, 12 + rotors]`, newest row first, each row (x, a) normalized with
+//! the first 12 entries of `norm.obs` and with `norm.act` (`sama-policy` documents the layout
+//! and the start-of-episode fill).
 //!
 //! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`. The policy is
 //! a = denorm(pi([o_n, z])) with z = mu(e_n) (paper eq. 6–7); SA is a = denorm(pi(o_n)).
@@ -109,6 +116,73 @@ impl Dense {
             weight,
             bias,
         }
+    }
+}
+
+/// A 1-D convolution without padding (PyTorch's `nn.Conv1d(c_in, c_out, kernel, stride)`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conv1d {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel size.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// W, `[c_out, c_in, kernel]` row-major (`nn.Conv1d.weight`).
+    pub weight: Vec<f32>,
+    /// b, `[c_out]`.
+    pub bias: Vec<f32>,
+}
+
+impl Conv1d {
+    /// PyTorch's default initialization: W and b uniform in ±1/√(c_in · kernel).
+    pub fn init(
+        c_in: usize,
+        c_out: usize,
+        kernel: usize,
+        stride: usize,
+        rng: &mut impl RngCore,
+    ) -> Self {
+        let d = Dense::init(c_in * kernel, c_out, rng);
+        Conv1d {
+            c_in,
+            c_out,
+            kernel,
+            stride,
+            weight: d.weight,
+            bias: d.bias,
+        }
+    }
+}
+
+/// The adaptation module phi (paper §V-A): a per-step MLP (ReLU after both layers), three
+/// ReLU convolutions over time, a linear head.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhiWeights {
+    /// `phi.mlp.0`, `phi.mlp.2`: (12 + rotors) → 32 → 32.
+    pub mlp: Vec<Dense>,
+    /// `phi.conv.0`, `.2`, `.4`: Conv1d(32, 32, 8, stride 4).
+    pub conv: Vec<Conv1d>,
+    /// `phi.head`: 128 → latent.
+    pub head: Dense,
+}
+
+impl PhiWeights {
+    /// The paper's architecture for `n_act` rotors and latent `n_latent`, PyTorch's default
+    /// initialization.
+    pub fn init(n_act: usize, n_latent: usize, rng: &mut impl RngCore) -> Self {
+        use sama_policy::{PHI_CHANNELS as C, PHI_CONVS, PHI_FLAT, PHI_KERNEL, PHI_STRIDE};
+        let mlp = vec![
+            Dense::init(crate::features::N_STATE + n_act, C, rng),
+            Dense::init(C, C, rng),
+        ];
+        let conv = (0..PHI_CONVS)
+            .map(|_| Conv1d::init(C, C, PHI_KERNEL, PHI_STRIDE, rng))
+            .collect();
+        let head = Dense::init(PHI_FLAT, n_latent, rng);
+        PhiWeights { mlp, conv, head }
     }
 }
 
@@ -230,6 +304,8 @@ pub struct PolicyWeights {
     pub pi: Mlp,
     /// The environment encoder mu on e_n → z (None for SA).
     pub mu: Option<Mlp>,
+    /// The adaptation module phi on the history → ẑ (after Phase 2).
+    pub phi: Option<PhiWeights>,
     /// Normalization of the observation o = [x, x_ref].
     pub obs_norm: Normalizer,
     /// Normalization of e.
@@ -270,6 +346,7 @@ impl PolicyWeights {
         PolicyWeights {
             pi,
             mu,
+            phi: None,
             obs_norm: Normalizer::identity(N_OBS),
             env_norm: Normalizer::identity(N_ENV),
             act_norm: Normalizer::identity(arch.n_act),
@@ -311,6 +388,27 @@ impl PolicyWeights {
         mlp("pi", &self.pi);
         if let Some(mu) = &self.mu {
             mlp("mu", mu);
+        }
+        if let Some(phi) = &self.phi {
+            for (i, l) in phi.mlp.iter().enumerate() {
+                push(
+                    format!("phi.mlp.{}.weight", 2 * i),
+                    vec![l.n_out, l.n_in],
+                    &l.weight,
+                );
+                push(format!("phi.mlp.{}.bias", 2 * i), vec![l.n_out], &l.bias);
+            }
+            for (i, c) in phi.conv.iter().enumerate() {
+                push(
+                    format!("phi.conv.{}.weight", 2 * i),
+                    vec![c.c_out, c.c_in, c.kernel],
+                    &c.weight,
+                );
+                push(format!("phi.conv.{}.bias", 2 * i), vec![c.c_out], &c.bias);
+            }
+            let h = &phi.head;
+            push("phi.head.weight".into(), vec![h.n_out, h.n_in], &h.weight);
+            push("phi.head.bias".into(), vec![h.n_out], &h.bias);
         }
         for (name, n) in [
             ("obs", &self.obs_norm),
@@ -458,7 +556,46 @@ impl PolicyWeights {
                 ));
             }
         }
+        let phi = match st.tensor("phi.mlp.0.weight") {
+            Err(_) => None,
+            Ok(_) => {
+                // sama-policy checks the whole architecture; read what it accepts
+                sama_policy::Policy::from_bytes(bytes).map_err(|e| werr(file, e.to_string()))?;
+                let dense = |name: &str| -> Result<Dense, WeightsError> {
+                    let (ws, weight) = tensor(&format!("{name}.weight"))?;
+                    let (_, bias) = tensor(&format!("{name}.bias"))?;
+                    Ok(Dense {
+                        n_in: ws[1],
+                        n_out: ws[0],
+                        weight,
+                        bias,
+                    })
+                };
+                let conv = |name: &str| -> Result<Conv1d, WeightsError> {
+                    let (ws, weight) = tensor(&format!("{name}.weight"))?;
+                    let (_, bias) = tensor(&format!("{name}.bias"))?;
+                    Ok(Conv1d {
+                        c_out: ws[0],
+                        c_in: ws[1],
+                        kernel: ws[2],
+                        stride: sama_policy::PHI_STRIDE,
+                        weight,
+                        bias,
+                    })
+                };
+                Some(PhiWeights {
+                    mlp: vec![dense("phi.mlp.0")?, dense("phi.mlp.2")?],
+                    conv: vec![
+                        conv("phi.conv.0")?,
+                        conv("phi.conv.2")?,
+                        conv("phi.conv.4")?,
+                    ],
+                    head: dense("phi.head")?,
+                })
+            }
+        };
         let w = PolicyWeights {
+            phi,
             obs_norm: norm("obs", N_OBS)?,
             env_norm: norm("env", N_ENV)?,
             act_norm: norm("act", pi.n_out())?,

@@ -4,13 +4,16 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use sama_control::{Expert, RtmpcConfig};
-use sama_learn::collect::{collect_demo, collect_demos, CollectSetup, Demo};
+mod common;
+
+use common::world;
+use sama_control::Expert;
+use sama_learn::collect::{collect_demo, collect_demos, Demo};
 use sama_learn::phase1::{
     run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
 };
 use sama_learn::weights::PolicyWeights;
-use sama_sim::{Controller, Observation, RigidBodyState, Scenario, Trajectory, Vehicle};
+use sama_sim::{Controller, Observation, RigidBodyState};
 
 fn small(method: Method) -> Phase1Config {
     Phase1Config {
@@ -24,33 +27,6 @@ fn small(method: Method) -> Phase1Config {
         pi_hidden: 32,
         mu_hidden: 16,
         ..Phase1Config::default()
-    }
-}
-
-struct World {
-    vehicle: Vehicle,
-    expert: RtmpcConfig,
-    scenario: Scenario,
-    trajectory: Trajectory,
-}
-
-fn world() -> World {
-    World {
-        vehicle: Vehicle::hexacopter(),
-        expert: RtmpcConfig::default(),
-        scenario: Scenario::builtin("train").unwrap(),
-        trajectory: Trajectory::heart(),
-    }
-}
-
-impl World {
-    fn setup(&self) -> CollectSetup<'_> {
-        CollectSetup {
-            vehicle: &self.vehicle,
-            expert: &self.expert,
-            scenario: &self.scenario,
-            trajectory: &self.trajectory,
-        }
     }
 }
 

@@ -1,9 +1,12 @@
 //! # sama-policy
 //!
-//! What goes onboard: the learned policy a = pi([o_n, z]) with z = mu(e_n) (paper eq. 6–7) in
-//! f32, `#![no_std]`, with no allocation at all. [`Policy::from_bytes`] reads the run's
-//! `weights.safetensors` in place (the tensors stay in the byte buffer, read little-endian as
-//! they are used) and [`Policy::act`] computes one action with scratch on the stack.
+//! What goes onboard: the learned policy a = pi([o_n, z]) with z = mu(e_n) (paper eq. 6–7) or
+//! with the estimate ẑ = phi(x_{t−400:t−1}, a_{t−400:t−1}) of the adaptation module (paper
+//! §III-B Phase 2), in f32, `#![no_std]`, with no allocation at all. [`Policy::from_bytes`]
+//! reads the run's `weights.safetensors` in place (the tensors stay in the byte buffer, read
+//! little-endian as they are used) and [`Policy::act`] computes one action with scratch on the
+//! stack. phi runs incrementally on a [`History`] the caller owns: per step
+//! [`Policy::phi_estimate`], then [`Policy::act`], then [`Policy::phi_push`].
 //!
 //! The observation o = [x (12), x_ref (300)] is built by [`observation`] exactly as training
 //! built it ([`RefFrame`]), so a flight controller needs only this crate and the file.
@@ -12,8 +15,13 @@
 
 mod json;
 mod net;
+mod phi;
 
 pub use net::{Policy, PolicyError, MAX_WIDTH};
+pub use phi::{
+    History, PHI_CHANNELS, PHI_CONVS, PHI_FLAT, PHI_HISTORY, PHI_KERNEL, PHI_MAX_INPUT,
+    PHI_OUT_LEN, PHI_STRIDE,
+};
 
 /// Dimension of the state x (p, v, roll/pitch/yaw, ω).
 pub const N_STATE: usize = 12;

@@ -1,7 +1,8 @@
 //! pi and mu read in place from safetensors bytes, and their forward pass.
 
 use crate::json::{visit, Entry, Item};
-use crate::{RefFrame, N_ENV, N_OBS};
+use crate::phi::{History, PhiLayout, PHI_CHANNELS, PHI_FLAT, PHI_KERNEL, PHI_MAX_INPUT};
+use crate::{RefFrame, N_ENV, N_OBS, N_STATE};
 
 /// The widest layer this crate computes (scratch on the stack is two buffers of this size).
 pub const MAX_WIDTH: usize = 512;
@@ -34,59 +35,90 @@ fn err(rule: &'static str, name: &'static str) -> PolicyError {
 
 /// f32 values stored little-endian in the data section: where they start, in bytes.
 #[derive(Debug, Clone, Copy)]
-struct F32s(usize);
+pub(crate) struct F32s(usize);
 
 impl F32s {
     #[inline]
-    fn get(&self, data: &[u8], i: usize) -> f32 {
+    pub(crate) fn get(&self, data: &[u8], i: usize) -> f32 {
         let b = &data[self.0 + 4 * i..self.0 + 4 * i + 4];
         f32::from_le_bytes([b[0], b[1], b[2], b[3]])
     }
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Dense {
-    n_in: usize,
-    n_out: usize,
+pub(crate) struct Dense {
+    pub(crate) n_in: usize,
+    pub(crate) n_out: usize,
     /// `[n_out, n_in]` row-major.
     w: F32s,
     b: F32s,
 }
 
 impl Dense {
-    /// y = W x + b (ReLU if `relu`).
+    /// Row `o` of W as bytes.
     #[inline]
-    fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        let row_bytes = 4 * self.n_in;
-        for (o, yo) in y[..self.n_out].iter_mut().enumerate() {
-            let row = &data[self.w.0 + o * row_bytes..self.w.0 + (o + 1) * row_bytes];
+    fn row<'a>(&self, data: &'a [u8], o: usize) -> &'a [u8] {
+        let rb = 4 * self.n_in;
+        &data[self.w.0 + o * rb..self.w.0 + (o + 1) * rb]
+    }
+
+    /// b_o + the lanes of `acc` in order + the inputs after the last block of eight.
+    #[inline]
+    fn finish(&self, data: &[u8], o: usize, acc: &[f32; 8], x: &[f32], relu: bool) -> f32 {
+        let row = self.row(data, o);
+        let mut s = self.b.get(data, o) + acc.iter().sum::<f32>();
+        for i in self.n_in - self.n_in % 8..self.n_in {
+            let w =
+                f32::from_le_bytes([row[4 * i], row[4 * i + 1], row[4 * i + 2], row[4 * i + 3]]);
+            s += w * x[i];
+        }
+        if relu {
+            s.max(0.0)
+        } else {
+            s
+        }
+    }
+
+    /// y = W x + b (ReLU if `relu`). Each row is summed in eight lanes over the inputs in
+    /// blocks of eight, then the lanes in order, then the remaining inputs. Two rows go
+    /// together, so each block of x is loaded once for both (the arithmetic of each row is the
+    /// same as alone: the same bits).
+    #[inline]
+    pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        let head = self.n_in - self.n_in % 8;
+        let lanes = |wc: &[u8], i: usize| {
+            f32::from_le_bytes([wc[4 * i], wc[4 * i + 1], wc[4 * i + 2], wc[4 * i + 3]])
+        };
+        let mut o = 0;
+        while o + 2 <= self.n_out {
+            let (r0, r1) = (self.row(data, o), self.row(data, o + 1));
+            let (mut a0, mut a1) = ([0.0f32; 8], [0.0f32; 8]);
+            for ((w0, w1), xc) in r0[..4 * head]
+                .chunks_exact(32)
+                .zip(r1[..4 * head].chunks_exact(32))
+                .zip(x[..head].chunks_exact(8))
+            {
+                for i in 0..8 {
+                    a0[i] += lanes(w0, i) * xc[i];
+                    a1[i] += lanes(w1, i) * xc[i];
+                }
+            }
+            y[o] = self.finish(data, o, &a0, x, relu);
+            y[o + 1] = self.finish(data, o + 1, &a1, x, relu);
+            o += 2;
+        }
+        if o < self.n_out {
             let mut acc = [0.0f32; 8];
-            let head = self.n_in - self.n_in % 8;
-            for (wc, xc) in row[..4 * head]
+            let r = self.row(data, o);
+            for (wc, xc) in r[..4 * head]
                 .chunks_exact(32)
                 .zip(x[..head].chunks_exact(8))
             {
                 for i in 0..8 {
-                    let w = f32::from_le_bytes([
-                        wc[4 * i],
-                        wc[4 * i + 1],
-                        wc[4 * i + 2],
-                        wc[4 * i + 3],
-                    ]);
-                    acc[i] += w * xc[i];
+                    acc[i] += lanes(wc, i) * xc[i];
                 }
             }
-            let mut s = self.b.get(data, o) + acc.iter().sum::<f32>();
-            for i in head..self.n_in {
-                let w = f32::from_le_bytes([
-                    row[4 * i],
-                    row[4 * i + 1],
-                    row[4 * i + 2],
-                    row[4 * i + 3],
-                ]);
-                s += w * x[i];
-            }
-            *yo = if relu { s.max(0.0) } else { s };
+            y[o] = self.finish(data, o, &acc, x, relu);
         }
     }
 }
@@ -149,6 +181,7 @@ struct Layout {
     obs: (F32s, F32s),
     env: (F32s, F32s),
     act: (F32s, F32s),
+    phi: Option<PhiLayout>,
     ref_frame: RefFrame,
 }
 
@@ -305,13 +338,79 @@ impl Layout {
             }
             Ok((m, s))
         };
+        let obs = norm("norm.obs.mean", "norm.obs.std", N_OBS)?;
+        let act = norm("norm.act.mean", "norm.act.std", pi.n_out())?;
+        let n_act = pi.n_out();
+        let phi = match shape(PHI_NAMES[0].0)? {
+            None => None,
+            Some(_) => {
+                if n_latent == 0 {
+                    return Err(err(
+                        "phi needs a policy with a latent (this one has no mu)",
+                        PHI_NAMES[0].0,
+                    ));
+                }
+                if N_STATE + n_act > PHI_MAX_INPUT {
+                    return Err(err(
+                        "phi takes at most 32 inputs per step (12 + rotors)",
+                        PHI_NAMES[0].0,
+                    ));
+                }
+                // (n_out, n_in, shape) of each dense map, in PHI_NAMES order
+                let c = PHI_CHANNELS;
+                let specs: [(usize, usize, [usize; 3], usize); 6] = [
+                    (c, N_STATE + n_act, [c, N_STATE + n_act, 0], 2),
+                    (c, c, [c, c, 0], 2),
+                    (c, c * PHI_KERNEL, [c, c, PHI_KERNEL], 3),
+                    (c, c * PHI_KERNEL, [c, c, PHI_KERNEL], 3),
+                    (c, c * PHI_KERNEL, [c, c, PHI_KERNEL], 3),
+                    (n_latent, PHI_FLAT, [n_latent, PHI_FLAT, 0], 2),
+                ];
+                let mut d = [Dense {
+                    n_in: 0,
+                    n_out: 0,
+                    w: F32s(0),
+                    b: F32s(0),
+                }; 6];
+                for (k, (&(wn, bn), (n_out, n_in, s, rank))) in
+                    PHI_NAMES.iter().zip(specs).enumerate()
+                {
+                    let w = tensor(wn, &s[..rank]).map_err(|e| {
+                        if e.rule == "has the wrong shape" {
+                            err(
+                                "has the wrong shape (phi must be the paper's: 12 + rotors → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
+                                wn,
+                            )
+                        } else {
+                            e
+                        }
+                    })?;
+                    d[k] = Dense {
+                        n_in,
+                        n_out,
+                        w: w.ok_or(err("is missing", wn))?,
+                        b: tensor(bn, &[n_out])?.ok_or(err("is missing", bn))?,
+                    };
+                }
+                let x_norm = (obs.0, obs.1); // the first 12 entries of o are x
+                Some(PhiLayout {
+                    mlp: [d[0], d[1]],
+                    conv: [d[2], d[3], d[4]],
+                    head: d[5],
+                    x_norm,
+                    a_norm: act,
+                    n_act,
+                })
+            }
+        };
         Ok(Layout {
             data: header_end,
-            obs: norm("norm.obs.mean", "norm.obs.std", N_OBS)?,
+            obs,
             env: norm("norm.env.mean", "norm.env.std", N_ENV)?,
-            act: norm("norm.act.mean", "norm.act.std", pi.n_out())?,
+            act,
             pi,
             mu,
+            phi,
             ref_frame,
         })
     }
@@ -323,6 +422,11 @@ impl<B: AsRef<[u8]>> Policy<B> {
     pub fn from_bytes(bytes: B) -> Result<Self, PolicyError> {
         let layout = Layout::read(bytes.as_ref())?;
         Ok(Policy { bytes, layout })
+    }
+
+    /// The bytes the policy reads.
+    pub fn bytes(&self) -> &B {
+        &self.bytes
     }
 
     /// How the observation is built for this policy.
@@ -350,6 +454,54 @@ impl<B: AsRef<[u8]>> Policy<B> {
             }
             mu.forward(data, &en, z);
         }
+    }
+
+    /// Whether the file holds the adaptation module phi (after Phase 2).
+    pub fn has_phi(&self) -> bool {
+        self.layout.phi.is_some()
+    }
+
+    /// Width of one history row u = (x_n, a_n): 12 + rotors.
+    pub fn phi_input_len(&self) -> usize {
+        N_STATE + self.n_act()
+    }
+
+    /// The normalized history row u for state `x` (12) and rotor thrusts `a` ([N]); `a = None`
+    /// gives the row of the start-of-episode fill (the mean training thrust). Nothing if the
+    /// file has no phi.
+    pub fn phi_input(&self, x: &[f32], a: Option<&[f32]>, u: &mut [f32]) {
+        if let Some(phi) = &self.layout.phi {
+            phi.input(self.data(), x, a, u);
+        }
+    }
+
+    /// Starts an episode: the history as 400 copies of (x₀, mean thrust) (see [`History`]).
+    pub fn phi_reset(&self, hist: &mut History, x0: &[f32]) {
+        if let Some(phi) = &self.layout.phi {
+            let mut u = [0.0f32; PHI_MAX_INPUT];
+            phi.input(self.data(), x0, None, &mut u);
+            phi.reset(self.data(), hist, &u);
+        }
+    }
+
+    /// Appends the pair (x_t, a_t) (state and the rotor thrusts commanded at it) to the history.
+    pub fn phi_push(&self, hist: &mut History, x: &[f32], a: &[f32]) {
+        if let Some(phi) = &self.layout.phi {
+            let mut u = [0.0f32; PHI_MAX_INPUT];
+            phi.input(self.data(), x, Some(a), &mut u);
+            phi.push(self.data(), hist, &u);
+        }
+    }
+
+    /// ẑ_t = phi(x_{t−400:t−1}, a_{t−400:t−1}) into `z_hat` ([`Policy::n_latent`]).
+    pub fn phi_estimate(&self, hist: &History, z_hat: &mut [f32]) {
+        if let Some(phi) = &self.layout.phi {
+            phi.estimate(self.data(), hist, z_hat);
+        }
+    }
+
+    fn data(&self) -> &[u8] {
+        &self.bytes.as_ref()[self.layout.data..]
     }
 
     /// Rotor thrusts [N] into `out` ([`Policy::n_act`]) for the observation `o` ([`N_OBS`],
@@ -402,4 +554,14 @@ const BIAS_NAMES: [[&str; MAX_LAYERS + 1]; 2] = [
         "mu.6.bias",
         "mu.8.bias",
     ],
+];
+
+/// phi's (weight, bias) names in the order of its dense maps.
+const PHI_NAMES: [(&str, &str); 6] = [
+    ("phi.mlp.0.weight", "phi.mlp.0.bias"),
+    ("phi.mlp.2.weight", "phi.mlp.2.bias"),
+    ("phi.conv.0.weight", "phi.conv.0.bias"),
+    ("phi.conv.2.weight", "phi.conv.2.bias"),
+    ("phi.conv.4.weight", "phi.conv.4.bias"),
+    ("phi.head.weight", "phi.head.bias"),
 ];

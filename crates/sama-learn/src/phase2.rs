@@ -1,0 +1,641 @@
+//! Phase 2 (paper §III-B, §V-C): the adaptation module phi trained by supervised regression on
+//! z = mu(e), with pi and mu frozen, from on-policy rollouts.
+//!
+//! Each of `iterations` iterations flies `rollouts_per_iteration` 10 s episodes of the training
+//! environment in parallel, records every 2 ms step's history row u_t = (x_t, a_t) (normalized)
+//! and target z_t = mu(e_t), adds them to the aggregated rollouts, and takes
+//! `updates_per_iteration` Adam steps on the MSE ‖ẑ_t − z_t‖². Iteration 0 flies with the true
+//! z (β = 1: phi is still random, as in Phase 1's first demonstration); every later iteration
+//! flies with ẑ from the current phi (β = 0). Each iteration ends with an evaluation of `sama`
+//! on fixed realizations (APE, robustness, R² of ẑ) and a checkpoint.
+//!
+//! Training cost: a rollout of T steps is T windows of 400 rows that share 399 of their rows
+//! with the next. A minibatch is `chunks_per_batch` chunks of `windows_per_chunk` consecutive
+//! windows, and each chunk is computed once row by row ([`crate::net::PhiNet::forward_chunks`]:
+//! the per-step MLP and every convolution once per row, dilated), so a chunk of 64 windows costs
+//! the rows of 403 steps instead of 64 × 400. `docs/learning.md` has the measured speeds.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use rand::RngCore;
+use rayon::prelude::*;
+use sama_sim::process::seeded_rng;
+use sama_sim::{
+    run_episode, Access, Controller, Environment, EpisodeConfig, EpisodeSummary, Observation,
+    RotorThrusts, Scenario, N_LATENT,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::collect::{CollectSetup, EvalSummary};
+use crate::features::{environment, N_ENV, N_STATE};
+use crate::net::{PhiTrainer, PHI_SPAN};
+use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
+use crate::policy::{latent_r2, state_f32, SamaController};
+use crate::weights::{PhiWeights, PolicyWeights};
+
+/// Settings of Phase 2 (the `[phase2]` table of the training config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Phase2Config {
+    /// Iterations of rollouts and updates (paper: 20; 0 skips Phase 2).
+    pub iterations: usize,
+    /// Rollouts per iteration, flown in parallel (paper: 10).
+    pub rollouts_per_iteration: usize,
+    /// Adam steps after each iteration's rollouts.
+    pub updates_per_iteration: usize,
+    /// Chunks of consecutive windows per minibatch.
+    pub chunks_per_batch: usize,
+    /// Consecutive windows per chunk.
+    pub windows_per_chunk: usize,
+    /// Adam's learning rate (paper: 1e-3).
+    pub learning_rate: f64,
+    /// Realizations of the training environment `sama` is evaluated on after each iteration.
+    pub eval_episodes: usize,
+}
+
+impl Default for Phase2Config {
+    fn default() -> Self {
+        Phase2Config {
+            iterations: 20,
+            rollouts_per_iteration: 10,
+            updates_per_iteration: 800,
+            chunks_per_batch: 4,
+            windows_per_chunk: 128,
+            learning_rate: 1e-3,
+            eval_episodes: 10,
+        }
+    }
+}
+
+impl Phase2Config {
+    /// Checks the rules of every field; `file` names the config in the error.
+    pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
+        check_positive(
+            file,
+            &[
+                ("phase2.rollouts_per_iteration", self.rollouts_per_iteration),
+                ("phase2.updates_per_iteration", self.updates_per_iteration),
+                ("phase2.chunks_per_batch", self.chunks_per_batch),
+                ("phase2.windows_per_chunk", self.windows_per_chunk),
+            ],
+        )?;
+        if self.windows_per_chunk > 5000 {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase2.windows_per_chunk",
+                format!(
+                    "must be at most 5000 (the steps of a 10 s episode), got {}",
+                    self.windows_per_chunk
+                ),
+            ));
+        }
+        check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
+    }
+}
+
+/// Recorded rollouts: per rollout its fill row (the history before the first step), and per
+/// step the history row u_t and the target z_t.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rollouts {
+    /// Width of a history row (12 + rotors).
+    pub row_len: usize,
+    lens: Vec<usize>,
+    starts: Vec<usize>,
+    fills: Vec<f32>,
+    rows: Vec<f32>,
+    z: Vec<f32>,
+}
+
+impl Rollouts {
+    /// None yet, for rows of `row_len`.
+    pub fn new(row_len: usize) -> Self {
+        Rollouts {
+            row_len,
+            ..Default::default()
+        }
+    }
+
+    /// Rollouts held.
+    pub fn count(&self) -> usize {
+        self.lens.len()
+    }
+
+    /// Steps (windows) held.
+    pub fn steps(&self) -> usize {
+        self.rows.len() / self.row_len.max(1)
+    }
+
+    /// Adds one rollout.
+    pub fn push(&mut self, fill: &[f32], rows: &[f32], z: &[f32]) {
+        self.starts.push(self.steps());
+        self.lens.push(rows.len() / self.row_len);
+        self.fills.extend_from_slice(fill);
+        self.rows.extend_from_slice(rows);
+        self.z.extend_from_slice(z);
+    }
+
+    /// Adds every rollout of `other`.
+    pub fn append(&mut self, other: &Rollouts) {
+        for r in 0..other.count() {
+            let (fill, rows, z) = other.rollout(r);
+            self.push(fill, rows, z);
+        }
+    }
+
+    /// Rollouts `from..` as a new set.
+    pub fn since(&self, from: usize) -> Rollouts {
+        let mut out = Rollouts::new(self.row_len);
+        for r in from..self.count() {
+            let (fill, rows, z) = self.rollout(r);
+            out.push(fill, rows, z);
+        }
+        out
+    }
+
+    fn rollout(&self, r: usize) -> (&[f32], &[f32], &[f32]) {
+        let (s, n, d) = (self.starts[r], self.lens[r], self.row_len);
+        (
+            &self.fills[r * d..(r + 1) * d],
+            &self.rows[s * d..(s + n) * d],
+            &self.z[s * N_LATENT..(s + n) * N_LATENT],
+        )
+    }
+
+    /// History row of rollout `r` at step `tau` (the fill row before step 0).
+    fn row(&self, r: usize, tau: isize) -> &[f32] {
+        let d = self.row_len;
+        if tau < 0 {
+            &self.fills[r * d..(r + 1) * d]
+        } else {
+            let s = self.starts[r] + tau as usize;
+            &self.rows[s * d..(s + 1) * d]
+        }
+    }
+
+    /// Appends the rows and targets of a chunk of `b` consecutive windows of rollout `r`, the
+    /// newest window first: windows of steps t = t0 + b − 1 − u, u = 0…b−1, over chunk rows
+    /// q = 0…b + 338 holding step τ = t0 + b − 2 − q (the fill row where τ < 0), the input of
+    /// [`crate::net::PhiNet::forward_chunks`]. Needs t0 + b ≤ the rollout's steps.
+    pub fn chunk(&self, r: usize, t0: usize, b: usize, rows: &mut Vec<f32>, z: &mut Vec<f32>) {
+        let top = (t0 + b) as isize - 2;
+        for q in 0..b + PHI_SPAN - 1 {
+            rows.extend_from_slice(self.row(r, top - q as isize));
+        }
+        let (_, _, zs) = self.rollout(r);
+        for u in 0..b {
+            let t = t0 + b - 1 - u;
+            z.extend_from_slice(&zs[t * N_LATENT..(t + 1) * N_LATENT]);
+        }
+    }
+
+    const MAGIC: &'static [u8; 8] = b"SAMARO01";
+
+    /// The rollouts as bytes (checkpoints): magic, row length, count, then per rollout its
+    /// length, then fills, rows and z as little-endian f32.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(
+            24 + 8 * self.count() + 4 * (self.fills.len() + self.rows.len() + self.z.len()),
+        );
+        out.extend_from_slice(Self::MAGIC);
+        out.extend_from_slice(&(self.row_len as u64).to_le_bytes());
+        out.extend_from_slice(&(self.count() as u64).to_le_bytes());
+        for n in &self.lens {
+            out.extend_from_slice(&(*n as u64).to_le_bytes());
+        }
+        for v in self.fills.iter().chain(&self.rows).chain(&self.z) {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out
+    }
+
+    /// Reads what [`Rollouts::to_bytes`] wrote; the error says what is wrong.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
+        if bytes.len() < 24 || &bytes[..8] != Self::MAGIC {
+            return Err("not a sama rollout file (bad header)".into());
+        }
+        let word = |k: usize| -> Option<usize> {
+            let b = bytes.get(8 + 8 * k..16 + 8 * k)?;
+            usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok()
+        };
+        let bad = || "corrupted or truncated rollout file".to_string();
+        let (row_len, count) = (word(0).ok_or_else(bad)?, word(1).ok_or_else(bad)?);
+        if row_len == 0 || row_len > sama_policy::PHI_MAX_INPUT || count > bytes.len() / 8 {
+            return Err(bad());
+        }
+        let lens: Vec<usize> = (0..count)
+            .map(|r| word(2 + r))
+            .collect::<Option<_>>()
+            .ok_or_else(bad)?;
+        let steps = lens
+            .iter()
+            .try_fold(0usize, |a, n| a.checked_add(*n))
+            .ok_or_else(bad)?;
+        let floats = steps
+            .checked_mul(row_len + N_LATENT)
+            .and_then(|f| f.checked_add(count * row_len))
+            .ok_or_else(bad)?;
+        let body_at = 24 + 8 * count;
+        if bytes.len() != body_at + 4 * floats {
+            return Err(bad());
+        }
+        let mut vals = bytes[body_at..]
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        let mut take = |n: usize| -> Vec<f32> { vals.by_ref().take(n).collect() };
+        let fills = take(count * row_len);
+        let rows = take(steps * row_len);
+        let z = take(steps * N_LATENT);
+        let mut starts = Vec::with_capacity(count);
+        let mut at = 0;
+        for n in &lens {
+            starts.push(at);
+            at += n;
+        }
+        Ok(Rollouts {
+            row_len,
+            lens,
+            starts,
+            fills,
+            rows,
+            z,
+        })
+    }
+}
+
+/// The recording controller of a rollout: privileged because it computes the target z = mu(e);
+/// the `sama` controller it wraps never sees e (it flies z only when told to, β = 1).
+struct Recorder {
+    sama: SamaController,
+    fly_true_z: bool,
+    fill: Vec<f32>,
+    rows: Vec<f32>,
+    z: Vec<f32>,
+    z_hat: Vec<f32>,
+}
+
+impl Controller for Recorder {
+    fn name(&self) -> &str {
+        "phase2-recorder"
+    }
+
+    fn access(&self) -> Access {
+        Access::Privileged
+    }
+
+    fn reset(&mut self) {
+        self.sama.reset();
+        self.fill.clear();
+        self.rows.clear();
+        self.z.clear();
+        self.z_hat.clear();
+    }
+
+    fn act(&mut self, obs: &Observation) -> RotorThrusts {
+        let e = obs.privileged.expect("the recorder is privileged");
+        let policy = self.sama.policy();
+        let mut env = [0.0f32; N_ENV];
+        environment(e, &mut env);
+        let mut z = [0.0f32; N_LATENT];
+        policy.encode(&env, &mut z);
+        let x = state_f32(obs.state);
+        let d = policy.phi_input_len();
+        if self.fill.is_empty() {
+            self.fill.resize(d, 0.0);
+            policy.phi_input(&x, None, &mut self.fill);
+        }
+        let observed = Observation {
+            privileged: None,
+            ..*obs
+        };
+        let a = self.sama.step(&observed, self.fly_true_z.then_some(&z[..]));
+        let at = self.rows.len();
+        self.rows.resize(at + d, 0.0);
+        self.sama
+            .policy()
+            .phi_input(&x, Some(self.sama.applied()), &mut self.rows[at..]);
+        self.z.extend_from_slice(&z);
+        self.z_hat.extend_from_slice(self.sama.z_hat());
+        a
+    }
+}
+
+/// One rollout's record.
+#[derive(Debug, Clone)]
+pub struct RolloutResult {
+    /// The rollout as training data.
+    pub data: Rollouts,
+    /// ẑ per step, `[steps, 8]`.
+    pub z_hat: Vec<f32>,
+    /// The episode.
+    pub summary: EpisodeSummary,
+}
+
+/// Flies `sama` on `bytes` in realization `seed` of `scenario` (z instead of ẑ if
+/// `fly_true_z`) and records it.
+pub fn rollout(
+    setup: &CollectSetup,
+    scenario: &Scenario,
+    bytes: &Arc<[u8]>,
+    seed: u64,
+    fly_true_z: bool,
+) -> Result<RolloutResult, LearnError> {
+    let sama = SamaController::new(bytes.clone(), "<policy>")?
+        .with_thrust_limits(setup.vehicle.thrust_limits());
+    let row_len = sama.policy().phi_input_len();
+    let mut rec = Recorder {
+        sama,
+        fly_true_z,
+        fill: Vec::new(),
+        rows: Vec::new(),
+        z: Vec::new(),
+        z_hat: Vec::new(),
+    };
+    let mut env = Environment::new(scenario, setup.vehicle, seed);
+    let config = EpisodeConfig {
+        record: false,
+        ..Default::default()
+    };
+    let episode = run_episode(setup.vehicle, &mut env, setup.trajectory, &mut rec, &config);
+    let mut data = Rollouts::new(row_len);
+    if !rec.rows.is_empty() {
+        data.push(&rec.fill, &rec.rows, &rec.z);
+    }
+    Ok(RolloutResult {
+        data,
+        z_hat: rec.z_hat,
+        summary: episode.summary,
+    })
+}
+
+/// Rollouts of `seeds` in parallel (results in seed order, equal to a serial run).
+pub fn rollouts(
+    setup: &CollectSetup,
+    scenario: &Scenario,
+    bytes: &Arc<[u8]>,
+    seeds: &[u64],
+    fly_true_z: bool,
+    on_done: &(dyn Fn() + Sync),
+) -> Result<Vec<RolloutResult>, LearnError> {
+    seeds
+        .par_iter()
+        .map(|s| {
+            let r = rollout(setup, scenario, bytes, *s, fly_true_z);
+            on_done();
+            r
+        })
+        .collect()
+}
+
+/// APE and robustness of `sama` and how well ẑ follows z.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AdaptationSummary {
+    /// APE and robustness.
+    #[serde(flatten)]
+    pub eval: EvalSummary,
+    /// Mean over episodes of the pooled R² of ẑ against z ([`latent_r2`]).
+    pub latent_r2: f64,
+    /// Mean over episodes and latent dimensions of the per-dimension R².
+    pub latent_r2_per_dim: f64,
+}
+
+/// Summary of evaluation rollouts.
+pub fn summarize(results: &[RolloutResult]) -> AdaptationSummary {
+    let summaries: Vec<EpisodeSummary> = results.iter().map(|r| r.summary).collect();
+    let n = results.len().max(1) as f64;
+    let (mut pooled, mut per_dim) = (0.0, 0.0);
+    for r in results {
+        let (p, d) = latent_r2(&r.data.z, &r.z_hat, N_LATENT);
+        pooled += p / n;
+        per_dim += d.iter().sum::<f64>() / d.len() as f64 / n;
+    }
+    AdaptationSummary {
+        eval: EvalSummary::from_episodes(&summaries),
+        latent_r2: pooled,
+        latent_r2_per_dim: per_dim,
+    }
+}
+
+/// `sama` flying `weights` on realizations `seeds` of `scenario`.
+pub fn evaluate_sama(
+    setup: &CollectSetup,
+    scenario: &Scenario,
+    weights: &PolicyWeights,
+    seeds: &[u64],
+) -> Result<AdaptationSummary, LearnError> {
+    let bytes: Arc<[u8]> = weights.to_safetensors().into();
+    Ok(summarize(&rollouts(
+        setup,
+        scenario,
+        &bytes,
+        seeds,
+        false,
+        &|| {},
+    )?))
+}
+
+/// The state after a finished Phase-2 iteration.
+#[derive(Debug, Clone)]
+pub struct Phase2Checkpoint {
+    /// The last finished iteration.
+    pub iteration: usize,
+    /// The policy with phi after it.
+    pub weights: PolicyWeights,
+    /// Adam's state.
+    pub optimizer: Vec<u8>,
+    /// The aggregated rollouts.
+    pub data: Rollouts,
+    /// Index of the first rollout of this iteration in `data` (a store may write only those).
+    pub new_from: usize,
+    /// Phase-2 metrics of iterations 0…`iteration`.
+    pub metrics: Vec<IterationMetrics>,
+}
+
+/// Where Phase-2 checkpoints go.
+pub trait Phase2Store {
+    /// The latest checkpoint, if any.
+    fn load_phase2(&mut self) -> Result<Option<Phase2Checkpoint>, LearnError>;
+    /// Saves `checkpoint` atomically.
+    fn save_phase2(&mut self, checkpoint: &Phase2Checkpoint) -> Result<(), LearnError>;
+}
+
+/// Seed of rollout `r` of Phase-2 iteration `iteration`.
+pub fn rollout_seed(seed: u64, iteration: usize, r: usize) -> u64 {
+    let mut rng = seeded_rng(
+        seed,
+        0x7068_6932_0000_0000 + ((iteration as u64) << 16) + r as u64, // "phi2"
+    );
+    rng.next_u64()
+}
+
+const PHI_INIT_STREAM: u64 = 0x7068_6930; // "phi0"
+const BATCH_STREAM: u64 = 0x7068_6962_0000_0000; // "phib"
+
+/// What Phase 2 produced.
+#[derive(Debug, Clone)]
+pub struct Phase2Outcome {
+    /// The policy with phi.
+    pub weights: PolicyWeights,
+    /// One line per iteration.
+    pub metrics: Vec<IterationMetrics>,
+    /// Steps (windows) in the final rollouts.
+    pub windows: usize,
+}
+
+/// Runs (or resumes) Phase 2 on the Phase-1 policy `base` (pi and mu stay as they are).
+/// `eval_scenario` is where each iteration's evaluation flies.
+pub fn run_phase2(
+    setup: &CollectSetup,
+    cfg: &Phase2Config,
+    base: &PolicyWeights,
+    seed: u64,
+    eval_scenario: &Scenario,
+    store: &mut dyn Phase2Store,
+    progress: &dyn Progress,
+) -> Result<Phase2Outcome, LearnError> {
+    let n_act = base.n_act();
+    let n_latent = base.n_latent();
+    if n_latent == 0 {
+        return Err(LearnError::File {
+            file: "<policy>".into(),
+            rule: "Phase 2 needs a policy with the encoder mu (an SA policy has no latent)".into(),
+        });
+    }
+    let file_err = |rule: String| LearnError::File {
+        file: "checkpoint optimizer state".into(),
+        rule,
+    };
+    let (mut weights, mut trainer, mut data, mut metrics, first) = match store.load_phase2()? {
+        Some(cp) => {
+            let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
+                file: "phase-2 checkpoint".into(),
+                rule: "the checkpoint's policy has no phi".into(),
+            })?;
+            let trainer =
+                PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
+            (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
+        }
+        None => {
+            let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
+            let phi = PhiWeights::init(n_act, n_latent, &mut rng);
+            let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
+            let mut w = base.clone();
+            w.phi = Some(phi);
+            (w, trainer, Rollouts::new(N_STATE + n_act), Vec::new(), 0)
+        }
+    };
+    let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);
+    for it in first..cfg.iterations {
+        let t0 = Instant::now();
+        let bytes: Arc<[u8]> = weights.to_safetensors().into();
+        let rseeds: Vec<u64> = (0..cfg.rollouts_per_iteration)
+            .map(|r| rollout_seed(seed, it, r))
+            .collect();
+        progress.stage(
+            &format!("phase 2, iteration {it}: rollouts"),
+            rseeds.len() as u64,
+        );
+        let results = rollouts(setup, setup.scenario, &bytes, &rseeds, it == 0, &|| {
+            progress.advance(1)
+        })?;
+        progress.finish();
+        let new_from = data.count();
+        for r in &results {
+            data.append(&r.data);
+        }
+        let collect_s = t0.elapsed().as_secs_f64();
+        if progress.should_stop() {
+            return Err(LearnError::Interrupted);
+        }
+        let t1 = Instant::now();
+        let loss = train_updates(&mut trainer, &data, cfg, seed, it, progress)?;
+        weights.phi = Some(trainer.weights());
+        let train_s = t1.elapsed().as_secs_f64();
+
+        let eval = evaluate_sama(setup, eval_scenario, &weights, &seeds)?;
+        let before = metrics.last().map_or(0.0, |m: &IterationMetrics| m.wall_s);
+        let m = IterationMetrics {
+            method: base.method.clone(),
+            phase: 2,
+            iteration: it,
+            demos: data.count(),
+            samples: data.steps(),
+            wall_s: before + collect_s + train_s,
+            loss,
+            eval_ape_m: eval.eval.ape_mean_m,
+            eval_robustness: eval.eval.robustness,
+            collect_s,
+            train_s,
+            fallback_labels: 0,
+            latent_r2: Some(eval.latent_r2),
+        };
+        progress.iteration(&m);
+        metrics.push(m);
+        let optimizer = trainer.optimizer_bytes().map_err(file_err)?;
+        store.save_phase2(&Phase2Checkpoint {
+            iteration: it,
+            weights: weights.clone(),
+            optimizer,
+            data: data.clone(),
+            new_from,
+            metrics: metrics.clone(),
+        })?;
+    }
+    Ok(Phase2Outcome {
+        windows: data.steps(),
+        weights,
+        metrics,
+    })
+}
+
+/// `updates_per_iteration` Adam steps on minibatches drawn by (seed, iteration, step): each
+/// chunk is a rollout drawn in proportion to the chunks it holds and a uniform start. Returns
+/// the mean batch loss.
+fn train_updates(
+    trainer: &mut PhiTrainer,
+    data: &Rollouts,
+    cfg: &Phase2Config,
+    seed: u64,
+    iteration: usize,
+    progress: &dyn Progress,
+) -> Result<f64, LearnError> {
+    let b = cfg.windows_per_chunk;
+    // chunk starts per rollout, cumulated
+    let mut cum = Vec::with_capacity(data.count());
+    let mut total = 0u64;
+    for n in &data.lens {
+        total += (*n + 1).saturating_sub(b) as u64;
+        cum.push(total);
+    }
+    if total == 0 {
+        return Ok(f64::NAN);
+    }
+    progress.stage(
+        &format!("phase 2, iteration {iteration}: training phi"),
+        cfg.updates_per_iteration as u64,
+    );
+    let d = data.row_len;
+    let mut sum = 0.0;
+    for step in 0..cfg.updates_per_iteration {
+        let mut rng = seeded_rng(
+            seed,
+            BATCH_STREAM + ((iteration as u64) << 24) + step as u64,
+        );
+        let mut rows = Vec::with_capacity(cfg.chunks_per_batch * (b + PHI_SPAN - 1) * d);
+        let mut z = Vec::with_capacity(cfg.chunks_per_batch * b * N_LATENT);
+        for _ in 0..cfg.chunks_per_batch {
+            let k = rng.next_u64() % total;
+            let r = cum.partition_point(|c| *c <= k);
+            let t0 = (k - if r == 0 { 0 } else { cum[r - 1] }) as usize;
+            data.chunk(r, t0, b, &mut rows, &mut z);
+        }
+        sum += trainer.step(rows, cfg.chunks_per_batch, d, z);
+        progress.advance(1);
+        if progress.should_stop() {
+            progress.finish();
+            return Err(LearnError::Interrupted);
+        }
+    }
+    progress.finish();
+    Ok(sum / cfg.updates_per_iteration as f64)
+}

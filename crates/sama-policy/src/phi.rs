@@ -1,0 +1,192 @@
+//! The adaptation module phi (paper §III-B Phase 2, §V-A), computed incrementally.
+//!
+//! phi maps the last [`PHI_HISTORY`] = 400 (state, action) pairs to ẑ:
+//!
+//! ```text
+//! u_i = [(x − mean_obs[..12]) / std_obs[..12], (a − mean_act) / std_act]   (18 for 6 rotors)
+//! h_i = ReLU(W₂ ReLU(W₁ u_i + b₁) + b₂)                                     (32)  phi.mlp.{0,2}
+//! 3 × ReLU(Conv1d(32, 32, kernel 8, stride 4)) over i: 400 → 99 → 23 → 4       phi.conv.{0,2,4}
+//! ẑ = W_head flatten(…) + b_head                                 (128 → 8)   phi.head
+//! ```
+//!
+//! The history is ordered **newest first**: row i is the pair of step t−1−i. With kernel 8 and
+//! stride 4 the three convolutions read rows 0…339 only (PyTorch's floor in the output lengths);
+//! newest first, the 60 rows they never read are the oldest ones, not the latest.
+//!
+//! Incremental form: with D₀[τ] = h_τ, layer l's outputs for the window ending at t−1 are
+//! D_l[t−1−4^l j] where D_l[τ] = ReLU(b + Σ_m W_l[·,·,m] D_{l−1}[τ − 4^{l−1} m]), a causal
+//! convolution with dilation 4^{l−1}. Each new pair adds one value to each of D₀…D₃, kept in
+//! ring buffers of 8, 29, 113 and 193 entries, and ẑ reads D₃[t−1−64k], k = 0…3. This is the
+//! same arithmetic as the full window (`sama-learn`'s test compares the two with burn's).
+//!
+//! At the start of an episode the history is filled with 400 copies of (x₀, mean_act): the
+//! vehicle as if it had hovered at its first state with the mean training thrust. Training
+//! fills it the same way.
+
+use crate::net::{Dense, F32s};
+
+/// Pairs in phi's history.
+pub const PHI_HISTORY: usize = 400;
+/// Channels of the per-step projection and of the convolutions.
+pub const PHI_CHANNELS: usize = 32;
+/// Kernel size of each convolution.
+pub const PHI_KERNEL: usize = 8;
+/// Stride of each convolution.
+pub const PHI_STRIDE: usize = 4;
+/// Number of convolutions.
+pub const PHI_CONVS: usize = 3;
+/// Time positions after the last convolution (400 → 99 → 23 → 4).
+pub const PHI_OUT_LEN: usize = 4;
+/// Width of the flattened convolution output.
+pub const PHI_FLAT: usize = PHI_CHANNELS * PHI_OUT_LEN;
+/// The largest per-step input (12 state entries and up to 20 rotors).
+pub const PHI_MAX_INPUT: usize = 32;
+
+const C: usize = PHI_CHANNELS;
+const K: usize = PHI_KERNEL;
+/// Ring lengths: D₀ holds (K−1)·1 + 1, D₁ (K−1)·4 + 1, D₂ (K−1)·16 + 1, D₃ (OUT−1)·64 + 1.
+const R0: usize = (K - 1) + 1;
+const R1: usize = (K - 1) * PHI_STRIDE + 1;
+const R2: usize = (K - 1) * PHI_STRIDE * PHI_STRIDE + 1;
+const R3: usize = (PHI_OUT_LEN - 1) * PHI_STRIDE * PHI_STRIDE * PHI_STRIDE + 1;
+
+// the paper's sizes: 400 → 99 → 23 → 4
+const _: () = {
+    let l1 = (PHI_HISTORY - K) / PHI_STRIDE + 1;
+    let l2 = (l1 - K) / PHI_STRIDE + 1;
+    let l3 = (l2 - K) / PHI_STRIDE + 1;
+    assert!(l1 == 99 && l2 == 23 && l3 == PHI_OUT_LEN);
+};
+
+/// Where phi's tensors are in the file.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PhiLayout {
+    /// phi.mlp.0 and phi.mlp.2 (ReLU after both).
+    pub mlp: [Dense; 2],
+    /// The convolutions as dense maps of the 256 gathered inputs `[c_in, k]` (the row layout of
+    /// `nn.Conv1d.weight[c_out]`).
+    pub conv: [Dense; PHI_CONVS],
+    /// phi.head.
+    pub head: Dense,
+    /// Mean and std of the 12 state entries (norm.obs) and of the actions (norm.act).
+    pub x_norm: (F32s, F32s),
+    pub a_norm: (F32s, F32s),
+    /// Rotors.
+    pub n_act: usize,
+}
+
+/// phi's state over an episode: the ring buffers of the incremental convolution (about 44 KB,
+/// no allocation; keep it in a `static` or a `Box`).
+#[derive(Debug, Clone)]
+pub struct History {
+    d0: [[f32; C]; R0],
+    d1: [[f32; C]; R1],
+    d2: [[f32; C]; R2],
+    d3: [[f32; C]; R3],
+    /// Index of the newest entry in each ring.
+    head: [usize; 4],
+}
+
+impl Default for History {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl History {
+    /// An empty history (fill it with [`crate::Policy::phi_reset`] before use).
+    pub const fn new() -> Self {
+        History {
+            d0: [[0.0; C]; R0],
+            d1: [[0.0; C]; R1],
+            d2: [[0.0; C]; R2],
+            d3: [[0.0; C]; R3],
+            head: [0; 4],
+        }
+    }
+}
+
+/// Index of the entry `j` steps older than the newest in a ring of `len`.
+#[inline]
+fn back(head: usize, len: usize, j: usize) -> usize {
+    (head + len - j) % len
+}
+
+impl PhiLayout {
+    /// u = the normalized pair (x, a) into `u` (12 + n_act).
+    pub fn input(&self, data: &[u8], x: &[f32], a: Option<&[f32]>, u: &mut [f32]) {
+        for i in 0..12 {
+            u[i] = (x[i] - self.x_norm.0.get(data, i)) / self.x_norm.1.get(data, i);
+        }
+        for i in 0..self.n_act {
+            u[12 + i] = match a {
+                Some(a) => (a[i] - self.a_norm.0.get(data, i)) / self.a_norm.1.get(data, i),
+                None => 0.0,
+            };
+        }
+    }
+
+    fn project(&self, data: &[u8], u: &[f32], h: &mut [f32; C]) {
+        let mut mid = [0.0f32; C];
+        self.mlp[0].forward(data, &u[..12 + self.n_act], &mut mid, true);
+        self.mlp[1].forward(data, &mid, h, true);
+    }
+
+    /// Layer l's newest output from the ring `input` (newest at `head`, dilation `dil`).
+    fn conv(&self, data: &[u8], l: usize, input: &[[f32; C]], head: usize, dil: usize) -> [f32; C] {
+        let mut gathered = [0.0f32; C * K];
+        for m in 0..K {
+            let row = &input[back(head, input.len(), m * dil)];
+            for ci in 0..C {
+                gathered[ci * K + m] = row[ci];
+            }
+        }
+        let mut y = [0.0f32; C];
+        self.conv[l].forward(data, &gathered, &mut y, true);
+        y
+    }
+
+    /// Fills every ring as if `u` had been the pair at every past step.
+    pub fn reset(&self, data: &[u8], hist: &mut History, u: &[f32]) {
+        let mut h = [0.0f32; C];
+        self.project(data, u, &mut h);
+        hist.d0 = [h; R0];
+        let d1 = self.conv(data, 0, &hist.d0, 0, 1);
+        hist.d1 = [d1; R1];
+        let d2 = self.conv(data, 1, &hist.d1, 0, PHI_STRIDE);
+        hist.d2 = [d2; R2];
+        let d3 = self.conv(data, 2, &hist.d2, 0, PHI_STRIDE * PHI_STRIDE);
+        hist.d3 = [d3; R3];
+        hist.head = [0; 4];
+    }
+
+    /// Appends the pair `u` (the newest step).
+    pub fn push(&self, data: &[u8], hist: &mut History, u: &[f32]) {
+        let s = PHI_STRIDE;
+        let h0 = (hist.head[0] + 1) % R0;
+        self.project(data, u, &mut hist.d0[h0]);
+        hist.head[0] = h0;
+        let h1 = (hist.head[1] + 1) % R1;
+        hist.d1[h1] = self.conv(data, 0, &hist.d0, h0, 1);
+        hist.head[1] = h1;
+        let h2 = (hist.head[2] + 1) % R2;
+        hist.d2[h2] = self.conv(data, 1, &hist.d1, h1, s);
+        hist.head[2] = h2;
+        let h3 = (hist.head[3] + 1) % R3;
+        hist.d3[h3] = self.conv(data, 2, &hist.d2, h2, s * s);
+        hist.head[3] = h3;
+    }
+
+    /// ẑ from the history into `z_hat`.
+    pub fn estimate(&self, data: &[u8], hist: &History, z_hat: &mut [f32]) {
+        let mut flat = [0.0f32; PHI_FLAT];
+        let dil = PHI_STRIDE * PHI_STRIDE * PHI_STRIDE;
+        for k in 0..PHI_OUT_LEN {
+            let row = &hist.d3[back(hist.head[3], R3, k * dil)];
+            for c in 0..C {
+                flat[c * PHI_OUT_LEN + k] = row[c];
+            }
+        }
+        self.head.forward(data, &flat, z_hat, false);
+    }
+}
