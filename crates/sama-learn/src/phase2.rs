@@ -581,6 +581,10 @@ pub fn run_phase2(
             metrics: metrics.clone(),
         })?;
     }
+    if metrics.is_empty() {
+        // no iteration ran (iterations = 0): no phi to give
+        weights.phi = None;
+    }
     Ok(Phase2Outcome {
         windows: data.steps(),
         weights,

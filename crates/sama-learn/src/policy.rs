@@ -159,9 +159,9 @@ impl Controller for PolicyController {
 }
 
 /// `sama`: a_t = pi(x_t, ẑ_t, x_ref) with ẑ_t = phi(x_{t−400:t−1}, a_{t−400:t−1}) (paper
-/// eq. 4–5), from state, reference and its own past actions only; phi runs incrementally on
-/// `sama-policy` (the history starts as 400 copies of (x₀, mean thrust), see
-/// [`sama_policy::History`]).
+/// §III-B, the Phase-2 pair of equations), from state, reference and its own past actions
+/// only; phi runs incrementally on `sama-policy` (the history starts as 400 copies of
+/// (x₀, mean thrust), see [`sama_policy::History`]).
 #[derive(Debug, Clone)]
 pub struct SamaController {
     policy: Policy<Arc<[u8]>>,

@@ -138,6 +138,23 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         .all(|m| m.phase == 2 && m.loss.is_finite()));
     assert_eq!(straight.metrics[2].demos, 6);
 
+    // no iteration, no phi
+    let none = Phase2Config {
+        iterations: 0,
+        ..small()
+    };
+    let skipped = run_phase2(
+        &setup,
+        &none,
+        &base,
+        5,
+        &w.scenario,
+        &mut MemoryStore::default(),
+        &Quiet,
+    )
+    .unwrap();
+    assert!(skipped.weights.phi.is_none() && skipped.metrics.is_empty());
+
     let mut store = MemoryStore::default();
     let stop = StopMidway {
         stop_iteration: 1,
