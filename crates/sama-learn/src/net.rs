@@ -379,6 +379,11 @@ impl PhiTrainer {
         value
     }
 
+    /// The learning rate of the next steps.
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// The current phi.
     pub fn weights(&self) -> PhiWeights {
         self.net.to_weights()

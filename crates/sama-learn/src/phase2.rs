@@ -50,6 +50,10 @@ pub struct Phase2Config {
     pub windows_per_chunk: usize,
     /// Adam's learning rate (paper: 1e-3).
     pub learning_rate: f64,
+    /// If set, the learning rate falls geometrically from `learning_rate` in iteration 0 to
+    /// this in the last iteration.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learning_rate_final: Option<f64>,
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
     pub eval_episodes: usize,
 }
@@ -63,6 +67,7 @@ impl Default for Phase2Config {
             chunks_per_batch: 4,
             windows_per_chunk: 128,
             learning_rate: 1e-3,
+            learning_rate_final: None,
             eval_episodes: 10,
         }
     }
@@ -90,7 +95,21 @@ impl Phase2Config {
                 ),
             ));
         }
+        if let Some(lr) = self.learning_rate_final {
+            check_learning_rate(file, "phase2.learning_rate_final", lr)?;
+        }
         check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
+    }
+
+    /// The learning rate of `iteration`.
+    pub fn learning_rate_at(&self, iteration: usize) -> f64 {
+        match self.learning_rate_final {
+            Some(end) if self.iterations > 1 => {
+                let f = iteration as f64 / (self.iterations - 1) as f64;
+                self.learning_rate * (end / self.learning_rate).powf(f)
+            }
+            _ => self.learning_rate,
+        }
     }
 }
 
@@ -548,6 +567,7 @@ pub fn run_phase2(
             return Err(LearnError::Interrupted);
         }
         let t1 = Instant::now();
+        trainer.set_learning_rate(cfg.learning_rate_at(it));
         let loss = train_updates(&mut trainer, &data, cfg, seed, it, progress)?;
         weights.phi = Some(trainer.weights());
         let train_s = t1.elapsed().as_secs_f64();
