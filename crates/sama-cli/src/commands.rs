@@ -435,16 +435,22 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         }
     };
     let seeds: Vec<u64> = (0..args.episodes as u64).collect();
+    // every controller is built (files read, names checked) before any flies
+    let protos = names
+        .iter()
+        .map(|name| {
+            let run = if name == "sa" {
+                args.sa_run.as_deref().or(args.run.as_deref())
+            } else {
+                args.run.as_deref()
+            };
+            controllers::prototype(name, &vehicle, &expert, run)
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut results = Vec::new();
-    for name in &names {
-        let run = if name == "sa" {
-            args.sa_run.as_deref().or(args.run.as_deref())
-        } else {
-            args.run.as_deref()
-        };
-        let proto = controllers::prototype(name, &vehicle, &expert, run)?;
+    for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
-        let row = match &proto {
+        let row = match proto {
             controllers::Prototype::Sama(c) => {
                 let setup = sama_learn::CollectSetup {
                     vehicle: &vehicle,

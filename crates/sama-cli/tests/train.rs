@@ -137,6 +137,33 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     ]));
     assert_eq!(flown["controller"], "sama");
     assert!(flown["latent_r2"].as_f64().is_some());
+    // `sama eval`: the same seeds for every controller, the JSON of DESIGN §4; and the first
+    // episode of `sama` in eval is the episode `simulate --seed 0` flew
+    let ev = json(&sama(&[
+        "eval",
+        "--run",
+        straight.to_str().unwrap(),
+        "--controllers",
+        "sama,sama-true-z,lqr",
+        "--trajectory",
+        "heart",
+        "--scenario",
+        "wind",
+        "--episodes",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(ev["episodes"], 1);
+    let results = ev["results"].as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    for (r, name) in results.iter().zip(["sama", "sama-true-z", "lqr"]) {
+        assert_eq!(r["controller"], name);
+        for key in ["ape_mean_m", "ape_std_m", "robustness"] {
+            assert!(r[key].as_f64().unwrap().is_finite(), "{name} {key}");
+        }
+    }
+    assert_eq!(results[0]["ape_mean_m"], flown["ape_m"]);
+    assert_eq!(results[0]["latent_r2"], flown["latent_r2"]);
     // the log has z (from the logged e, through mu) and ẑ (from phi) at every step
     let mut rd = csv::Reader::from_path(&csv).unwrap();
     let header = rd.headers().unwrap().clone();
@@ -222,6 +249,16 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         &["a run exists here already", "--resume"],
     );
 
+    bad(
+        &[
+            "eval",
+            "--controllers",
+            "sama,mpc",
+            "--run",
+            straight.to_str().unwrap(),
+        ],
+        &["unknown controller `mpc`"],
+    );
     bad(
         &[
             "train",
