@@ -10,7 +10,6 @@ use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
 use sama_learn::policy::latent_r2;
-use sama_learn::SamaController;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
     run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, Scenario,
@@ -81,15 +80,11 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
-    let mut controller =
-        controllers::build(&args.controller, &vehicle, &expert, args.run.as_deref())?;
-
+    let proto = controllers::prototype(&args.controller, &vehicle, &expert, args.run.as_deref())?;
+    let mut controller = proto.make();
     // `sama` never sees e: z = mu(e) is filled into its log afterwards, for the CSV and R²
-    let probe = match args.controller.as_str() {
-        "sama" => {
-            let (bytes, file) = controllers::policy_bytes("sama", args.run.as_deref())?;
-            Some(SamaController::new(bytes, &file)?)
-        }
+    let probe = match &proto {
+        controllers::Prototype::Sama(c) => Some(c),
         _ => None,
     };
     let config = EpisodeConfig {
@@ -114,8 +109,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
             z.extend(l.z.iter().map(|v| *v as f32));
             z_hat.extend(l.z_hat.iter().map(|v| *v as f32));
         }
-        let (pooled, per_dim) = latent_r2(&z, &z_hat, N_LATENT);
-        r2 = Some((pooled, per_dim.iter().sum::<f64>() / N_LATENT as f64));
+        r2 = Some(latent_r2(&z, &z_hat, N_LATENT));
     }
 
     if let Some(path) = &args.out {
@@ -447,36 +441,31 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             controllers::prototype(name, &vehicle, &expert, run)
         })
         .collect::<Result<Vec<_>>>()?;
+    let setup = sama_learn::CollectSetup {
+        vehicle: &vehicle,
+        expert: &expert,
+        scenario: &scenario,
+        trajectory: &trajectory,
+    };
     let mut results = Vec::new();
     for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
-        let row = match proto {
-            controllers::Prototype::Sama(c) => {
-                let setup = sama_learn::CollectSetup {
-                    vehicle: &vehicle,
-                    expert: &expert,
-                    scenario: &scenario,
-                    trajectory: &trajectory,
-                };
-                let bytes = c.policy().bytes().clone();
-                let r =
-                    sama_learn::phase2::rollouts(&setup, &scenario, &bytes, &seeds, false, &|| {})?;
-                let s = sama_learn::phase2::summarize(&r);
-                json!({
-                    "controller": name, "ape_mean_m": s.eval.ape_mean_m, "ape_std_m": s.eval.ape_std_m,
-                    "robustness": s.eval.robustness, "completed": s.eval.completed,
-                    "latent_r2": s.latent_r2, "latent_r2_per_dim": s.latent_r2_per_dim,
-                })
-            }
+        let mut row = match proto {
+            controllers::Prototype::Sama(c) => serde_json::to_value(
+                sama_learn::phase2::evaluate_sama(&setup, &scenario, c.policy().bytes(), &seeds)?,
+            )?,
             _ => {
                 let make = || proto.make();
-                let s = sama_learn::evaluate(&vehicle, &scenario, &trajectory, &make, &seeds);
-                json!({
-                    "controller": name, "ape_mean_m": s.ape_mean_m, "ape_std_m": s.ape_std_m,
-                    "robustness": s.robustness, "completed": s.completed,
-                })
+                serde_json::to_value(sama_learn::evaluate(
+                    &vehicle,
+                    &scenario,
+                    &trajectory,
+                    &make,
+                    &seeds,
+                ))?
             }
         };
+        row["controller"] = json!(name);
         eprintln!(
             "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
             row["ape_mean_m"].as_f64().unwrap_or(f64::NAN),

@@ -112,7 +112,7 @@ pub fn prototype(
 }
 
 /// The bytes and path of the weights of run directory `run`, for the learned controller `name`.
-pub fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String)> {
+fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String)> {
     let Some(dir) = run else {
         bail!("controller `{name}` flies a trained policy: give its run directory with --run DIR");
     };

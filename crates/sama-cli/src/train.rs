@@ -231,7 +231,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let seeds = final_eval_seeds(args.final_eval);
     let eval = evaluate_student(&setup, &scenario, &weights, &seeds)?;
     let eval_sama = match weights.phi {
-        Some(_) => Some(evaluate_sama(&setup, &scenario, &weights, &seeds)?),
+        Some(_) => Some(evaluate_sama(
+            &setup,
+            &scenario,
+            &weights.to_safetensors().into(),
+            &seeds,
+        )?),
         None => None,
     };
     let controller = if weights.phi.is_some() {

@@ -122,6 +122,25 @@ impl PolicyNet {
     }
 }
 
+/// Adam with default betas, its state restored from a checkpoint's `bytes` if given.
+fn adam(bytes: Option<Vec<u8>>) -> Result<ModuleOptimizer, String> {
+    let optim = AdamConfig::new().init();
+    match bytes {
+        None => Ok(optim),
+        Some(b) => optim
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(b))
+            .map_err(|e| format!("{e:?}")),
+    }
+}
+
+/// Adam's state as bytes (for the checkpoint).
+fn adam_bytes(optim: &ModuleOptimizer) -> Result<Vec<u8>, String> {
+    optim
+        .into_bytes()
+        .map(|b| b.to_vec())
+        .map_err(|e| format!("{e:?}"))
+}
+
 /// Adam with the paper's settings (lr 1e-3, default betas) over one [`PolicyNet`], whose state
 /// survives a checkpoint.
 pub struct Trainer {
@@ -137,7 +156,7 @@ impl Trainer {
         let device = training_device();
         Trainer {
             net: PolicyNet::from_weights(w, &device),
-            optim: AdamConfig::new().init(),
+            optim: adam(None).expect("a fresh Adam needs no bytes"),
             device,
             lr,
         }
@@ -173,20 +192,15 @@ impl Trainer {
 
     /// Adam's state as bytes (for the checkpoint).
     pub fn optimizer_bytes(&self) -> Result<Vec<u8>, String> {
-        self.optim
-            .into_bytes()
-            .map(|b| b.to_vec())
-            .map_err(|e| format!("{e:?}"))
+        adam_bytes(&self.optim)
     }
 
     /// A trainer at `w` with Adam's state restored from `bytes`.
     pub fn resume(w: &PolicyWeights, lr: f64, bytes: Vec<u8>) -> Result<Self, String> {
-        let mut t = Trainer::new(w, lr);
-        let optim = std::mem::replace(&mut t.optim, AdamConfig::new().init());
-        t.optim = optim
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
-            .map_err(|e| format!("{e:?}"))?;
-        Ok(t)
+        Ok(Trainer {
+            optim: adam(Some(bytes))?,
+            ..Trainer::new(w, lr)
+        })
     }
 }
 
@@ -343,15 +357,9 @@ impl PhiTrainer {
     /// A trainer starting from `w`; Adam's state from `optimizer` bytes if given.
     pub fn new(w: &PhiWeights, lr: f64, optimizer: Option<Vec<u8>>) -> Result<Self, String> {
         let device = training_device();
-        let mut optim = AdamConfig::new().init();
-        if let Some(bytes) = optimizer {
-            optim = optim
-                .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
-                .map_err(|e| format!("{e:?}"))?;
-        }
         Ok(PhiTrainer {
             net: PhiNet::from_weights(w, &device),
-            optim,
+            optim: adam(optimizer)?,
             device,
             lr,
         })
@@ -391,9 +399,6 @@ impl PhiTrainer {
 
     /// Adam's state as bytes (for the checkpoint).
     pub fn optimizer_bytes(&self) -> Result<Vec<u8>, String> {
-        self.optim
-            .into_bytes()
-            .map(|b| b.to_vec())
-            .map_err(|e| format!("{e:?}"))
+        adam_bytes(&self.optim)
     }
 }

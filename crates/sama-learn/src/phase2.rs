@@ -426,7 +426,7 @@ pub fn summarize(results: &[RolloutResult]) -> AdaptationSummary {
     for r in results {
         let (p, d) = latent_r2(&r.data.z, &r.z_hat, N_LATENT);
         pooled += p / n;
-        per_dim += d.iter().sum::<f64>() / d.len() as f64 / n;
+        per_dim += d / n;
     }
     AdaptationSummary {
         eval: EvalSummary::from_episodes(&summaries),
@@ -435,18 +435,17 @@ pub fn summarize(results: &[RolloutResult]) -> AdaptationSummary {
     }
 }
 
-/// `sama` flying `weights` on realizations `seeds` of `scenario`.
+/// `sama` flying the policy of `bytes` on realizations `seeds` of `scenario`.
 pub fn evaluate_sama(
     setup: &CollectSetup,
     scenario: &Scenario,
-    weights: &PolicyWeights,
+    bytes: &Arc<[u8]>,
     seeds: &[u64],
 ) -> Result<AdaptationSummary, LearnError> {
-    let bytes: Arc<[u8]> = weights.to_safetensors().into();
     Ok(summarize(&rollouts(
         setup,
         scenario,
-        &bytes,
+        bytes,
         seeds,
         false,
         &|| {},
@@ -572,7 +571,12 @@ pub fn run_phase2(
         weights.phi = Some(trainer.weights());
         let train_s = t1.elapsed().as_secs_f64();
 
-        let eval = evaluate_sama(setup, eval_scenario, &weights, &seeds)?;
+        let eval = evaluate_sama(
+            setup,
+            eval_scenario,
+            &weights.to_safetensors().into(),
+            &seeds,
+        )?;
         let before = metrics.last().map_or(0.0, |m: &IterationMetrics| m.wall_s);
         let m = IterationMetrics {
             method: base.method.clone(),

@@ -288,10 +288,10 @@ impl Controller for SamaController {
     }
 }
 
-/// R² of ẑ against z over the steps of one episode, per latent dimension and pooled
-/// (1 − Σ_d SS_res,d / Σ_d SS_tot,d: the fraction of z's variation over the episode that ẑ
-/// follows). `z` and `z_hat` are row-major `[steps, n]`.
-pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, Vec<f64>) {
+/// R² of ẑ against z over the steps of one episode: pooled (1 − Σ_d SS_res,d / Σ_d SS_tot,d,
+/// the fraction of z's variation over the episode that ẑ follows) and the mean over the
+/// dimensions of their own R². `z` and `z_hat` are row-major `[steps, n]`.
+pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, f64) {
     let steps = z.len() / n.max(1);
     let mut mean = vec![0.0f64; n];
     for r in z.chunks_exact(n) {
@@ -307,6 +307,6 @@ pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, Vec<f64>) {
         }
     }
     let pooled = 1.0 - res.iter().sum::<f64>() / tot.iter().sum::<f64>();
-    let per_dim = res.iter().zip(&tot).map(|(r, t)| 1.0 - r / t).collect();
+    let per_dim = res.iter().zip(&tot).map(|(r, t)| 1.0 - r / t).sum::<f64>() / n as f64;
     (pooled, per_dim)
 }

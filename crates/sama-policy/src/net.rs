@@ -392,14 +392,10 @@ impl Layout {
                         b: tensor(bn, &[n_out])?.ok_or(err("is missing", bn))?,
                     };
                 }
-                let x_norm = (obs.0, obs.1); // the first 12 entries of o are x
                 Some(PhiLayout {
                     mlp: [d[0], d[1]],
                     conv: [d[2], d[3], d[4]],
                     head: d[5],
-                    x_norm,
-                    a_norm: act,
-                    n_act,
                 })
             }
         };
@@ -466,12 +462,20 @@ impl<B: AsRef<[u8]>> Policy<B> {
         N_STATE + self.n_act()
     }
 
-    /// The normalized history row u for state `x` (12) and rotor thrusts `a` ([N]); `a = None`
-    /// gives the row of the start-of-episode fill (the mean training thrust). Nothing if the
-    /// file has no phi.
+    /// The normalized history row u for state `x` (12) and rotor thrusts `a` ([N]): x by the
+    /// first 12 entries of `norm.obs` (they are x), a by `norm.act`; `a = None` gives the row of
+    /// the start-of-episode fill (the mean training thrust, normalized 0).
     pub fn phi_input(&self, x: &[f32], a: Option<&[f32]>, u: &mut [f32]) {
-        if let Some(phi) = &self.layout.phi {
-            phi.input(self.data(), x, a, u);
+        let data = self.data();
+        let (obs, act) = (self.layout.obs, self.layout.act);
+        for i in 0..N_STATE {
+            u[i] = (x[i] - obs.0.get(data, i)) / obs.1.get(data, i);
+        }
+        for i in 0..self.n_act() {
+            u[N_STATE + i] = match a {
+                Some(a) => (a[i] - act.0.get(data, i)) / act.1.get(data, i),
+                None => 0.0,
+            };
         }
     }
 
@@ -479,16 +483,16 @@ impl<B: AsRef<[u8]>> Policy<B> {
     pub fn phi_reset(&self, hist: &mut History, x0: &[f32]) {
         if let Some(phi) = &self.layout.phi {
             let mut u = [0.0f32; PHI_MAX_INPUT];
-            phi.input(self.data(), x0, None, &mut u);
+            self.phi_input(x0, None, &mut u);
             phi.reset(self.data(), hist, &u);
         }
     }
 
-    /// Appends the pair (x_t, a_t) (state and the rotor thrusts commanded at it) to the history.
+    /// Appends the pair (x_t, a_t) (state and the rotor thrusts applied at it) to the history.
     pub fn phi_push(&self, hist: &mut History, x: &[f32], a: &[f32]) {
         if let Some(phi) = &self.layout.phi {
             let mut u = [0.0f32; PHI_MAX_INPUT];
-            phi.input(self.data(), x, Some(a), &mut u);
+            self.phi_input(x, Some(a), &mut u);
             phi.push(self.data(), hist, &u);
         }
     }

@@ -23,7 +23,7 @@
 //! vehicle as if it had hovered at its first state with the mean training thrust. Training
 //! fills it the same way.
 
-use crate::net::{Dense, F32s};
+use crate::net::Dense;
 
 /// Pairs in phi's history.
 pub const PHI_HISTORY: usize = 400;
@@ -68,11 +68,6 @@ pub(crate) struct PhiLayout {
     pub conv: [Dense; PHI_CONVS],
     /// phi.head.
     pub head: Dense,
-    /// Mean and std of the 12 state entries (norm.obs) and of the actions (norm.act).
-    pub x_norm: (F32s, F32s),
-    pub a_norm: (F32s, F32s),
-    /// Rotors.
-    pub n_act: usize,
 }
 
 /// phi's state over an episode: the ring buffers of the incremental convolution (about 44 KB,
@@ -113,22 +108,9 @@ fn back(head: usize, len: usize, j: usize) -> usize {
 }
 
 impl PhiLayout {
-    /// u = the normalized pair (x, a) into `u` (12 + n_act).
-    pub fn input(&self, data: &[u8], x: &[f32], a: Option<&[f32]>, u: &mut [f32]) {
-        for i in 0..12 {
-            u[i] = (x[i] - self.x_norm.0.get(data, i)) / self.x_norm.1.get(data, i);
-        }
-        for i in 0..self.n_act {
-            u[12 + i] = match a {
-                Some(a) => (a[i] - self.a_norm.0.get(data, i)) / self.a_norm.1.get(data, i),
-                None => 0.0,
-            };
-        }
-    }
-
     fn project(&self, data: &[u8], u: &[f32], h: &mut [f32; C]) {
         let mut mid = [0.0f32; C];
-        self.mlp[0].forward(data, &u[..12 + self.n_act], &mut mid, true);
+        self.mlp[0].forward(data, &u[..self.mlp[0].n_in], &mut mid, true);
         self.mlp[1].forward(data, &mid, h, true);
     }
 
