@@ -16,8 +16,8 @@ use sama_sim::{
     Trajectory, Vehicle, DT_S, N_LATENT, WINDOW_DT,
 };
 
-use crate::controllers;
 use crate::output::{atomic_write, rows, rows_dyn};
+use sama_eval::{ControllerEval, Prototype};
 
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]
@@ -80,11 +80,11 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
-    let proto = controllers::prototype(&args.controller, &vehicle, &expert, args.run.as_deref())?;
+    let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())?;
     let mut controller = proto.make();
     // `sama` never sees e: z = mu(e) is filled into its log afterwards, for the CSV and R²
     let probe = match &proto {
-        controllers::Prototype::Sama(c) => Some(c),
+        Prototype::Sama(c) => Some(c),
         _ => None,
     };
     let config = EpisodeConfig {
@@ -280,33 +280,6 @@ pub struct BenchArgs {
     json: bool,
 }
 
-/// Times every `act` call of the controller inside.
-struct Timed<'a> {
-    inner: &'a mut dyn sama_sim::Controller,
-    samples_s: Vec<f64>,
-}
-
-impl sama_sim::Controller for Timed<'_> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn access(&self) -> sama_sim::Access {
-        self.inner.access()
-    }
-    fn reset(&mut self) {
-        self.inner.reset();
-    }
-    fn act(&mut self, obs: &sama_sim::Observation) -> sama_sim::RotorThrusts {
-        let t0 = Instant::now();
-        let f = self.inner.act(obs);
-        self.samples_s.push(t0.elapsed().as_secs_f64());
-        f
-    }
-    fn stats(&self) -> sama_sim::ControllerStats {
-        self.inner.stats()
-    }
-}
-
 /// `sama bench`: time per action of each controller over one 10 s episode at 500 Hz, one
 /// thread (paper Table III).
 pub fn bench(args: &BenchArgs) -> Result<()> {
@@ -314,6 +287,12 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
     let scenario = Scenario::resolve(&args.scenario)?;
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
+    let setup = sama_learn::CollectSetup {
+        vehicle: &vehicle,
+        expert: &expert,
+        scenario: &scenario,
+        trajectory: &trajectory,
+    };
     let mut rows_out = Vec::new();
     for name in args
         .controllers
@@ -321,44 +300,13 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         .map(str::trim)
         .filter(|s| !s.is_empty())
     {
-        let mut controller = controllers::build(name, &vehicle, &expert, args.run.as_deref())?;
-        let mut timed = Timed {
-            inner: controller.as_mut(),
-            samples_s: Vec::with_capacity(5000),
-        };
-        let mut env = Environment::new(&scenario, &vehicle, args.seed);
-        let config = EpisodeConfig {
-            record: false,
-            ..EpisodeConfig::default()
-        };
-        let episode = run_episode(&vehicle, &mut env, &trajectory, &mut timed, &config);
-        let mut ms: Vec<f64> = timed.samples_s.iter().map(|s| s * 1e3).collect();
-        ms.sort_by(f64::total_cmp);
-        let n = ms.len().max(1) as f64;
-        let mean = ms.iter().sum::<f64>() / n;
-        let sd = (ms.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
-        let pct = |p: f64| {
-            ms.get(((ms.len() as f64 - 1.0) * p).round() as usize)
-                .copied()
-                .unwrap_or(f64::NAN)
-        };
-        let row = json!({
-            "controller": name,
-            "actions": ms.len(),
-            "mean_ms": mean,
-            "sd_ms": sd,
-            "min_ms": ms.first().copied().unwrap_or(f64::NAN),
-            "max_ms": ms.last().copied().unwrap_or(f64::NAN),
-            "median_ms": pct(0.5),
-            "p99_ms": pct(0.99),
-            "ape_m": episode.summary.ape_m,
-            "solver_failures": episode.summary.solver_failures,
-        });
+        let proto = Prototype::new(name, &vehicle, &expert, args.run.as_deref())?;
+        let t = sama_eval::time_actions(name, &proto, &setup, args.seed);
         eprintln!(
             "{name:>10}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
-            pct(0.5), mean, sd, ms.first().copied().unwrap_or(f64::NAN), pct(0.99), ms.last().copied().unwrap_or(f64::NAN), ms.len()
+            t.median_ms, t.mean_ms, t.sd_ms, t.min_ms, t.p99_ms, t.max_ms, t.actions
         );
-        rows_out.push(row);
+        rows_out.push(t);
     }
     if args.json {
         println!(
@@ -438,7 +386,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             } else {
                 args.run.as_deref()
             };
-            controllers::prototype(name, &vehicle, &expert, run)
+            Ok(Prototype::new(name, &vehicle, &expert, run)?)
         })
         .collect::<Result<Vec<_>>>()?;
     let setup = sama_learn::CollectSetup {
@@ -447,34 +395,17 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         scenario: &scenario,
         trajectory: &trajectory,
     };
-    let mut results = Vec::new();
+    let mut results: Vec<ControllerEval> = Vec::new();
     for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
-        let mut row = match proto {
-            controllers::Prototype::Sama(c) => serde_json::to_value(
-                sama_learn::phase2::evaluate_sama(&setup, &scenario, c.policy().bytes(), &seeds)?,
-            )?,
-            _ => {
-                let make = || proto.make();
-                serde_json::to_value(sama_learn::evaluate(
-                    &vehicle,
-                    &scenario,
-                    &trajectory,
-                    &make,
-                    &seeds,
-                ))?
-            }
-        };
-        row["controller"] = json!(name);
+        let row = sama_eval::evaluate(name, proto, &setup, &seeds)?;
         eprintln!(
             "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
-            row["ape_mean_m"].as_f64().unwrap_or(f64::NAN),
-            row["ape_std_m"].as_f64().unwrap_or(f64::NAN),
-            100.0 * row["robustness"].as_f64().unwrap_or(f64::NAN),
-            match row.get("latent_r2") {
-                Some(r) => format!(", R² of ẑ {:.3}", r.as_f64().unwrap_or(f64::NAN)),
-                None => String::new(),
-            },
+            row.ape_mean_m,
+            row.ape_std_m,
+            100.0 * row.robustness,
+            row.latent_r2
+                .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}")),
             args.episodes,
             start.elapsed().as_secs_f64()
         );

@@ -5,8 +5,8 @@
 //! file, the field and the rule, and exit with code 2.
 
 mod commands;
-mod controllers;
 mod output;
+mod reproduce;
 mod train;
 
 use std::process::ExitCode;
@@ -34,6 +34,8 @@ enum Command {
     Eval(commands::EvalArgs),
     /// Time each controller's action over one 10 s episode (paper Table III).
     Bench(commands::BenchArgs),
+    /// Regenerate the paper's tables and figures (Table II-III, Fig. 3-7) with a report.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => commands::bench(&args),
         Command::Eval(args) => commands::eval(&args),
         Command::Train(args) => train::train(&args),
+        Command::Reproduce(args) => reproduce::reproduce(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,10 +12,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use sama_learn::collect::CollectSetup;
-use sama_learn::phase1::{
-    evaluate_student, final_eval_seeds, run_phase1, IterationMetrics, Method, Progress,
-};
-use sama_learn::phase2::{evaluate_sama, run_phase2};
+use sama_learn::phase1::{evaluate_student, final_eval_seeds, IterationMetrics, Method, Progress};
+use sama_learn::phase2::evaluate_sama;
 use sama_learn::{RunDir, TrainConfig};
 use sama_sim::error::read_text;
 use sama_sim::{Scenario, Trajectory, Vehicle};
@@ -64,8 +62,17 @@ pub struct TrainArgs {
 }
 
 /// Progress bars on stderr, one per stage, and a line per iteration.
-struct Bars {
+pub struct Bars {
     bar: Mutex<Option<ProgressBar>>,
+}
+
+impl Bars {
+    /// No bar yet.
+    pub fn new() -> Self {
+        Bars {
+            bar: Mutex::new(None),
+        }
+    }
 }
 
 impl Progress for Bars {
@@ -189,43 +196,33 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         p1.demos_per_iteration,
         run.root().display()
     );
-    let start = Instant::now();
-    let bars = Bars {
-        bar: Mutex::new(None),
-    };
-    let outcome = run_phase1(&setup, p1, config.seed, &scenario, &mut run, &bars)?;
-    let phase1_s = outcome.metrics.last().map_or(0.0, |m| m.wall_s);
-    let phase1_demos = outcome.metrics.last().map_or(0, |m| m.demos);
-    let mut weights = outcome.weights;
-    let mut phase2 = serde_json::Value::Null;
     let p2 = &config.phase2;
-    let adaptive = weights.mu.is_some();
-    if args.phase >= 2 && adaptive && p2.iterations > 0 {
+    let adaptive = p1.method.has_latent();
+    let phase2 = args.phase >= 2 && adaptive && p2.iterations > 0;
+    if phase2 {
         eprintln!(
-            "Phase 2: phi from {} × {} rollouts in `{}`, pi and mu frozen",
+            "then Phase 2: phi from {} × {} rollouts in `{}`, pi and mu frozen",
             p2.iterations, p2.rollouts_per_iteration, scenario.name
         );
-        let o = run_phase2(
-            &setup,
-            p2,
-            &weights,
-            config.seed,
-            &scenario,
-            &mut run,
-            &bars,
-        )?;
-        weights = o.weights;
-        let last = o.metrics.last();
-        phase2 = json!({
-            "iterations": p2.iterations,
-            "rollouts": last.map_or(0, |m| m.demos),
-            "windows": o.windows,
-            "train_wall_s": last.map_or(0.0, |m| m.wall_s),
-        });
     } else if args.phase >= 2 && !adaptive {
         eprintln!("Phase 2 skipped: an SA policy has no latent to estimate");
     }
-    run.write_weights(&weights)?;
+    let start = Instant::now();
+    let trained = sama_eval::train::train(&mut run, &config, phase2, None, &Bars::new())?;
+    let last1 = trained.phase1.last();
+    let phase1_s = last1.map_or(0.0, |m| m.wall_s);
+    let phase1_demos = last1.map_or(0, |m| m.demos);
+    let samples = last1.map_or(0, |m| m.samples);
+    let weights = trained.weights;
+    let phase2 = match trained.phase2.last() {
+        Some(last) => json!({
+            "iterations": p2.iterations,
+            "rollouts": last.demos,
+            "windows": last.samples,
+            "train_wall_s": last.wall_s,
+        }),
+        None => serde_json::Value::Null,
+    };
 
     // final evaluation on fresh realizations: pi with the true z, and sama with ẑ
     let seeds = final_eval_seeds(args.final_eval);
@@ -255,7 +252,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "phase": if weights.phi.is_some() { 2 } else { 1 },
         "iterations": p1.iterations,
         "demos": phase1_demos,
-        "samples": outcome.samples,
+        "samples": samples,
         "train_wall_s": phase1_s,
         "phase2": phase2,
         "session_wall_s": start.elapsed().as_secs_f64(),

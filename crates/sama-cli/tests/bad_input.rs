@@ -103,3 +103,35 @@ fn missing_scenario_file() {
         &["mine.toml", "cannot read"],
     );
 }
+
+#[test]
+fn reproduce_into_a_directory_of_other_sizes() {
+    let dir = scratch("reproduce_other");
+    std::fs::write(dir.join("reproduce.json"), "{\"quick\": 3}").unwrap();
+    expect_error(
+        &["reproduce", "--quick", "--out", dir.to_str().unwrap()],
+        &["reproduce.json", "not a reproduction config"],
+    );
+}
+
+#[test]
+fn reproduce_plan_lists_every_step_and_runs_nothing() {
+    let dir = scratch("reproduce_plan");
+    let out = sama(&[
+        "reproduce",
+        "--quick",
+        "--plan",
+        "--out",
+        dir.join("r").to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("Table III") && err.contains("Fig. 3-4: dagger, seed 1"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("r").exists(),
+        "--plan must not create the directory"
+    );
+}

@@ -260,6 +260,13 @@ pub struct IterationMetrics {
     /// Phase 2: pooled R² of ẑ against z on the evaluation realizations.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub latent_r2: Option<f64>,
+    /// APE on realizations of a second (test) environment, where a store adds it
+    /// (`sama reproduce`, paper Fig. 4) [m].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_ape_m: Option<f64>,
+    /// … and robustness there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_robustness: Option<f64>,
 }
 
 /// The state after a finished iteration: everything a resumed run needs.
@@ -472,6 +479,8 @@ pub fn run_phase1(
             train_s,
             fallback_labels,
             latent_r2: None,
+            test_ape_m: None,
+            test_robustness: None,
         };
         progress.iteration(&m);
         metrics.push(m);

@@ -592,6 +592,8 @@ pub fn run_phase2(
             train_s,
             fallback_labels: 0,
             latent_r2: Some(eval.latent_r2),
+            test_ape_m: None,
+            test_robustness: None,
         };
         progress.iteration(&m);
         metrics.push(m);

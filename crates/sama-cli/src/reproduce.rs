@@ -1,0 +1,152 @@
+//! `sama reproduce`: the paper's tables and figures, with a report.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Args;
+use serde_json::json;
+
+use sama_eval::experiments::ReproduceProgress;
+use sama_eval::{write_report, ReproduceConfig, ReproduceDir, Step};
+
+/// A line on stderr when a step starts and when it ends.
+struct Lines {
+    start: Instant,
+}
+
+impl ReproduceProgress for Lines {
+    fn started(&self, k: usize, n: usize, step: &Step, expected_s: f64) {
+        eprintln!(
+            "[{:>2}/{n}] {} … (about {expected_s:.0} s) at {:.0} s",
+            k + 1,
+            step.describe(),
+            self.start.elapsed().as_secs_f64()
+        );
+    }
+
+    fn finished(&self, k: usize, n: usize, step: &Step, wall_s: f64, fresh: bool) {
+        eprintln!(
+            "[{:>2}/{n}] {}: {} at {:.0} s",
+            k + 1,
+            step.describe(),
+            if fresh {
+                format!("done in {wall_s:.1} s")
+            } else {
+                "read back from an earlier session".to_string()
+            },
+            self.start.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Arguments of `sama reproduce`.
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    /// Everything at a reduced size (about 10 min on 2 cores).
+    #[arg(long)]
+    quick: bool,
+    /// Directory of the reproduction (default runs/reproduce, or runs/reproduce-quick); a
+    /// killed reproduction continues when run again with the same directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// List the steps and their expected times, and stop.
+    #[arg(long)]
+    plan: bool,
+    /// Print the checks and the paths as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `sama reproduce`.
+pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
+    let cfg = if args.quick {
+        ReproduceConfig::quick()
+    } else {
+        ReproduceConfig::full()
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(if args.quick {
+            "runs/reproduce-quick"
+        } else {
+            "runs/reproduce"
+        })
+    });
+    let steps = cfg.steps();
+    let expected = cfg.expected_total_s();
+    if args.plan {
+        for (k, s) in steps.iter().enumerate() {
+            eprintln!(
+                "[{:>2}/{}] {} (about {:.0} s)",
+                k + 1,
+                steps.len(),
+                s.describe(),
+                cfg.expected_s(s)
+            );
+        }
+        eprintln!(
+            "about {:.0} min in all on a 2-core machine (the training runs go {} at a time) → {}",
+            expected / 60.0,
+            sama_eval::experiments::PARALLEL_RUNS,
+            out.display()
+        );
+        return Ok(());
+    }
+    let dir = ReproduceDir::open(&out, &cfg)?;
+    eprintln!(
+        "sama reproduce{}: {} steps, expected about {:.0} min on a 2-core machine (finished steps are kept: run it again to continue) → {}",
+        if args.quick { " --quick" } else { "" },
+        steps.len(),
+        expected / 60.0,
+        out.display()
+    );
+    let lines = Lines {
+        start: Instant::now(),
+    };
+    let (results, timing) = sama_eval::reproduce(&dir, &cfg, &lines)?;
+    let start = lines.start;
+    let total_s: f64 = timing.sessions_s.iter().sum();
+    let file = write_report(&dir, results, &timing, total_s)?;
+    for col in &file.results.table2 {
+        let row = |name: &str| {
+            col.rows
+                .iter()
+                .find(|r| r.controller == name)
+                .map_or(f64::NAN, |r| r.ape_mean_m)
+        };
+        eprintln!(
+            "Table II {} + {}: expert {:.3}, rtmpc-do {:.3}, sa {:.3}, sama {:.3} m",
+            col.trajectory,
+            col.scenario,
+            row("expert"),
+            row("rtmpc-do"),
+            row("sa"),
+            row("sama")
+        );
+    }
+    let c = &file.checks;
+    eprintln!(
+        "ordering expert < sama ≤ rtmpc-do < sa on heart + wind: {}; sama-100-ft ≤ 1/2 of dagger's demonstrations: {}",
+        if c.table2_heart_order { "holds" } else { "does not hold" },
+        if c.fig3_claim { "holds" } else { "does not hold" },
+    );
+    eprintln!(
+        "done in {:.1} min (this session {:.1} min): {}",
+        total_s / 60.0,
+        start.elapsed().as_secs_f64() / 60.0,
+        out.join("report.md").display()
+    );
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&json!({
+                "out": out.display().to_string(),
+                "report": out.join("report.md").display().to_string(),
+                "results": out.join("results.json").display().to_string(),
+                "checks": c,
+                "wall_s": total_s,
+            }))?
+        );
+    }
+    Ok(())
+}

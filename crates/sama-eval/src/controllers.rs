@@ -1,0 +1,127 @@
+//! Controller names of DESIGN.md §4 and how each is built.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use sama_control::{Expert, Lqr, LqrWeights, RtmpcConfig, RtmpcDo, UkfNoise};
+use sama_learn::{PolicyController, RunDir, SamaController};
+use sama_sim::{Controller, Vehicle, DT_S};
+
+use crate::EvalError;
+
+/// The controllers this build can fly.
+pub const CONTROLLER_NAMES: [&str; 6] = ["lqr", "expert", "rtmpc-do", "sama", "sama-true-z", "sa"];
+
+/// A controller that can be made once per episode, also on several threads: the learned ones
+/// read their file once and are cloned; the model-based ones are designed afresh (their plan
+/// caches are per thread).
+#[derive(Debug, Clone)]
+pub enum Prototype {
+    /// `lqr`, `expert` or `rtmpc-do` for this vehicle and expert config.
+    Model {
+        /// The controller's name.
+        name: &'static str,
+        /// The vehicle.
+        vehicle: Box<Vehicle>,
+        /// The RTMPC settings.
+        expert: Box<RtmpcConfig>,
+    },
+    /// `sama`.
+    Sama(SamaController),
+    /// `sama-true-z`, `sa`.
+    Policy(PolicyController),
+}
+
+impl Prototype {
+    /// The [`Prototype`] of the controller called `name` for `vehicle`; the RTMPC controllers
+    /// use `expert`, the learned ones read the policy of the run directory `run`.
+    pub fn new(
+        name: &str,
+        vehicle: &Vehicle,
+        expert: &RtmpcConfig,
+        run: Option<&Path>,
+    ) -> Result<Prototype, EvalError> {
+        match name {
+            "lqr" | "expert" | "rtmpc-do" => {
+                if name == "lqr" {
+                    Lqr::new(vehicle, &LqrWeights::default(), DT_S)?;
+                }
+                let name = CONTROLLER_NAMES
+                    .iter()
+                    .find(|n| **n == name)
+                    .expect("a listed name");
+                Ok(Prototype::Model {
+                    name,
+                    vehicle: Box::new(vehicle.clone()),
+                    expert: Box::new(expert.clone()),
+                })
+            }
+            "sama" => {
+                let (bytes, file) = policy_bytes(name, run)?;
+                let c =
+                    SamaController::new(bytes, &file)?.with_thrust_limits(vehicle.thrust_limits());
+                check_rotors(c.n_act(), vehicle, &file)?;
+                Ok(Prototype::Sama(c))
+            }
+            "sama-true-z" | "sa" => {
+                let (bytes, file) = policy_bytes(name, run)?;
+                // the errors of PolicyController name the file already
+                let c = if name == "sa" {
+                    PolicyController::sa(bytes, &file)?
+                } else {
+                    PolicyController::true_z(bytes, &file)?
+                };
+                check_rotors(c.n_act(), vehicle, &file)?;
+                Ok(Prototype::Policy(c))
+            }
+            other => Err(EvalError::Usage(format!(
+                "unknown controller `{other}` (--controller): expected one of {}",
+                CONTROLLER_NAMES.join(", ")
+            ))),
+        }
+    }
+
+    /// A fresh controller.
+    pub fn make(&self) -> Box<dyn Controller> {
+        match self {
+            Prototype::Model {
+                name,
+                vehicle,
+                expert,
+            } => match *name {
+                "lqr" => Box::new(
+                    // the same design succeeded in `new`
+                    Lqr::new(vehicle, &LqrWeights::default(), DT_S)
+                        .expect("designed once in Prototype::new"),
+                ),
+                "expert" => Box::new(Expert::new(vehicle, expert)),
+                _ => Box::new(RtmpcDo::new(vehicle, expert, UkfNoise::default())),
+            },
+            Prototype::Sama(c) => Box::new(c.clone()),
+            Prototype::Policy(c) => Box::new(c.clone()),
+        }
+    }
+}
+
+/// The bytes and path of the weights of run directory `run`, for the learned controller `name`.
+fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), EvalError> {
+    let Some(dir) = run else {
+        return Err(EvalError::Usage(format!(
+            "controller `{name}` flies a trained policy: give its run directory with --run DIR"
+        )));
+    };
+    let (run, _) = RunDir::open(dir)?;
+    let bytes: Arc<[u8]> = run.read_weights_bytes()?.into();
+    Ok((bytes, run.weights_path().display().to_string()))
+}
+
+fn check_rotors(n_act: usize, vehicle: &Vehicle, file: &str) -> Result<(), EvalError> {
+    if n_act != vehicle.rotor_count() {
+        return Err(EvalError::Usage(format!(
+            "{file}: the policy gives {n_act} rotor thrusts, the vehicle `{}` has {} rotors (--vehicle)",
+            vehicle.name(),
+            vehicle.rotor_count()
+        )));
+    }
+    Ok(())
+}

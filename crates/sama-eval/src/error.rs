@@ -1,0 +1,41 @@
+//! Errors of evaluation and reproduction.
+
+use sama_learn::LearnError;
+
+/// What can go wrong while evaluating or reproducing.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A user config, scenario, vehicle or trajectory is bad (names the file and field).
+    #[error(transparent)]
+    Config(#[from] sama_sim::ConfigError),
+    /// Training, a run directory or a weights file failed.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    /// A learned controller cannot be built from its file.
+    #[error(transparent)]
+    Policy(#[from] sama_learn::policy::PolicyError),
+    /// The LQR design failed (the vehicle's hover model is not stabilizable).
+    #[error("LQR design: {0}")]
+    Design(#[from] sama_control::DareError),
+    /// A wrong name or a missing argument.
+    #[error("{0}")]
+    Usage(String),
+    /// A file could not be written or read.
+    #[error("{file}: {rule}")]
+    File {
+        /// The file.
+        file: String,
+        /// What went wrong.
+        rule: String,
+    },
+}
+
+impl EvalError {
+    /// A file error.
+    pub fn file(path: &std::path::Path, rule: impl std::fmt::Display) -> Self {
+        EvalError::File {
+            file: path.display().to_string(),
+            rule: rule.to_string(),
+        }
+    }
+}

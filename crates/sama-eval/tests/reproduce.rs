@@ -1,0 +1,147 @@
+//! `reproduce` at a tiny size: every artifact written, a second call reads every step back
+//! with the same results, a fresh directory gives the same results.json byte for byte, a
+//! partly deleted reproduction is completed to the same results, and a directory of other
+//! sizes is refused naming its file.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use sama_eval::experiments::{ReproduceProgress, Step};
+use sama_eval::{reproduce, write_report, ReproduceConfig, ReproduceDir};
+use sama_learn::{Method, Phase1Config, Phase2Config};
+
+fn tiny() -> ReproduceConfig {
+    let small = Phase1Config {
+        iterations: 1,
+        demos_per_iteration: 1,
+        epochs_first: 2,
+        epochs: 1,
+        eval_episodes: 1,
+        pi_hidden: 32,
+        mu_hidden: 16,
+        ..Phase1Config::default()
+    };
+    ReproduceConfig {
+        policy_phase1: small.clone(),
+        policy_phase2: Phase2Config {
+            iterations: 1,
+            rollouts_per_iteration: 2,
+            updates_per_iteration: 2,
+            chunks_per_batch: 2,
+            windows_per_chunk: 16,
+            eval_episodes: 1,
+            ..Phase2Config::default()
+        },
+        table_episodes: 2,
+        curve_methods: vec![Method::Dagger, Method::SamaFt],
+        curve_seeds: 1,
+        curve_phase1: small,
+        ..ReproduceConfig::quick()
+    }
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Records which steps ran and which were read back.
+#[derive(Default)]
+struct Record(Mutex<Vec<(String, bool)>>);
+
+impl ReproduceProgress for Record {
+    fn finished(&self, _k: usize, _n: usize, step: &Step, _wall_s: f64, fresh: bool) {
+        self.0.lock().unwrap().push((step.describe(), fresh));
+    }
+}
+
+fn run(dir: &ReproduceDir, cfg: &ReproduceConfig) -> (String, Vec<(String, bool)>) {
+    let rec = Record::default();
+    let (results, timing) = reproduce(dir, cfg, &rec).unwrap();
+    write_report(dir, results, &timing, 1.0).unwrap();
+    let json = std::fs::read_to_string(dir.root().join("results.json")).unwrap();
+    (json, rec.0.into_inner().unwrap())
+}
+
+#[test]
+fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
+    let cfg = tiny();
+    let root = scratch("reproduce-a");
+    let dir = ReproduceDir::open(&root, &cfg).unwrap();
+    let (first, steps) = run(&dir, &cfg);
+    assert_eq!(steps.len(), cfg.steps().len());
+    assert!(steps.iter().all(|(_, fresh)| *fresh), "{steps:?}");
+
+    // every artifact, and the report shows every figure beside the paper's numbers
+    for f in [
+        "fig3-train",
+        "fig4-test",
+        "fig5-heart-wind",
+        "fig6-heart-wind-top",
+        "fig7-eight-model-error-top",
+    ] {
+        for ext in ["png", "svg"] {
+            let p = root.join("figures").join(format!("{f}.{ext}"));
+            assert!(
+                std::fs::metadata(&p).unwrap().len() > 1000,
+                "{}",
+                p.display()
+            );
+        }
+    }
+    let report = std::fs::read_to_string(root.join("report.md")).unwrap();
+    for needle in [
+        "figures/fig3-train.png",
+        "figures/fig7-eight-model-error-top.png",
+        "0.110",
+        "0.772",
+        "RTMPC+DO",
+    ] {
+        assert!(report.contains(needle), "report.md lacks {needle}");
+    }
+    let results: serde_json::Value = serde_json::from_str(&first).unwrap();
+    assert_eq!(results["table2"].as_array().unwrap().len(), 2);
+    assert_eq!(results["table2"][0]["rows"].as_array().unwrap().len(), 5);
+    // Fig. 3-4: every iteration of every curve run, judged in the test environment too
+    let curves = results["curves"].as_array().unwrap();
+    assert_eq!(curves.len(), 2 * (cfg.curve_phase1.iterations + 1));
+    assert!(curves
+        .iter()
+        .all(|p| p["test_ape_m"][0].as_f64().unwrap() > 0.0));
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("timing.json")).unwrap()).unwrap();
+    assert_eq!(timing["table3"].as_array().unwrap().len(), 4);
+    assert!(!first.contains("wall_s\": 1") && !first.contains("mean_ms"));
+
+    // a second call reads every step back and gives the same results
+    let (again, steps) = run(&dir, &cfg);
+    assert!(steps.iter().all(|(_, fresh)| !*fresh), "{steps:?}");
+    assert_eq!(first, again);
+
+    // a partly deleted reproduction is completed: a curve run read back from its checkpoint
+    // (the test-environment metrics live there), a Table II column flown again
+    std::fs::remove_file(root.join("data/run-curve-dagger-heart-seed0.json")).unwrap();
+    std::fs::remove_file(root.join("data/table2-heart-wind.json")).unwrap();
+    let (completed, steps) = run(&dir, &cfg);
+    assert_eq!(
+        steps.iter().filter(|(_, fresh)| *fresh).count(),
+        2,
+        "{steps:?}"
+    );
+    assert_eq!(first, completed);
+
+    // a fresh directory: the same file, byte for byte
+    let root_b = scratch("reproduce-b");
+    let (other, _) = run(&ReproduceDir::open(&root_b, &cfg).unwrap(), &cfg);
+    assert_eq!(first, other);
+
+    // other sizes in the same directory: refused, naming the file
+    let mut bigger = cfg.clone();
+    bigger.table_episodes = 3;
+    let err = ReproduceDir::open(&root, &bigger).unwrap_err().to_string();
+    assert!(
+        err.contains("reproduce.json") && err.contains("other sizes"),
+        "{err}"
+    );
+}
