@@ -9,6 +9,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
+use sama_eval::{ControllerEval, Prototype};
 use sama_learn::policy::latent_r2;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
@@ -17,7 +18,6 @@ use sama_sim::{
 };
 
 use crate::output::{atomic_write, rows, rows_dyn};
-use sama_eval::{ControllerEval, Prototype};
 
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]

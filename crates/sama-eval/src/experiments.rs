@@ -392,8 +392,8 @@ pub struct RunRecord {
     pub seed: u64,
     /// One line per iteration (Phase 1, then Phase 2), wall times removed.
     pub metrics: Vec<IterationMetrics>,
-    /// Training wall time [s] (collection + training) of Phase 1 and of Phase 2, and per
-    /// Phase-1 iteration (cumulative): moved to [`Timing`] in the results.
+    /// The cumulative training wall time (collection + training) after each line of
+    /// `metrics` [s]; moved to [`Timing`] before the record enters the results.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub wall_s: Vec<f64>,
 }
@@ -418,7 +418,7 @@ pub struct Trace {
     pub controller: String,
     /// Time [s].
     pub t: Vec<f64>,
-    /// Position x, y [m].
+    /// Position x [m].
     pub px: Vec<f64>,
     /// Position y [m].
     pub py: Vec<f64>,
@@ -434,7 +434,7 @@ pub struct Trace {
     /// `sama`: ẑ, per latent dimension.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub z_hat: Vec<Vec<f64>>,
-    /// The episode's APE [m] and whether it completed.
+    /// The episode's APE [m].
     pub ape_m: f64,
     /// The episode ended Completed.
     pub completed: bool,
