@@ -398,6 +398,13 @@ pub struct RunRecord {
     pub wall_s: Vec<f64>,
 }
 
+impl RunRecord {
+    /// Whether the run is one of Fig. 3–4 (the others are the Table II policies).
+    pub fn is_curve(&self) -> bool {
+        self.run.starts_with(CURVE_PREFIX)
+    }
+}
+
 /// A column of Table II: every controller on one (trajectory, scenario).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Table2Column {
@@ -486,9 +493,11 @@ fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
 
+const CURVE_PREFIX: &str = "curve-";
+
 /// The run directory name of a Table II policy (`curve` false) or a Fig. 3–4 run.
 fn run_name(method: Method, trajectory: &str, seed: u64, curve: bool) -> String {
-    let prefix = if curve { "curve-" } else { "" };
+    let prefix = if curve { CURVE_PREFIX } else { "" };
     format!("{prefix}{method}-{trajectory}-seed{seed}")
 }
 
@@ -500,8 +509,9 @@ struct Context<'a> {
 }
 
 impl Context<'_> {
-    /// Trains (or resumes, or reads back) a run; the record without wall times, and the wall
-    /// times.
+    /// Trains (or resumes, or reads back) a run: its record (with the wall times), and whether
+    /// it was trained or resumed in this session (false: read back from `data/`). A run
+    /// directory that is there already must hold the same config.
     fn train_run(
         &self,
         method: Method,
@@ -520,7 +530,11 @@ impl Context<'_> {
         let config = self.cfg.train_config(method, trajectory, seed, p1);
         let mut run = if path.join("config.toml").exists() {
             let (run, old) = RunDir::open(&path)?;
-            if old.phase1 != config.phase1 || old.phase2 != config.phase2 || old.seed != seed {
+            let same = TrainConfig {
+                sama_version: config.sama_version.clone(),
+                ..old
+            } == config;
+            if !same {
                 return Err(EvalError::file(
                     &run.config_path(),
                     "this run was made with other settings than this reproduction's",
@@ -926,11 +940,7 @@ pub fn curves(results: &Results) -> Vec<CurvePoint> {
         let runs: Vec<&RunRecord> = results
             .runs
             .iter()
-            .filter(|r| {
-                r.method == m.to_string()
-                    && r.trajectory == "heart"
-                    && r.metrics.iter().any(|x| x.test_ape_m.is_some())
-            })
+            .filter(|r| r.is_curve() && r.method == m.to_string())
             .collect();
         for it in 0..=results.config.curve_phase1.iterations {
             let rows: Vec<&IterationMetrics> = runs

@@ -126,8 +126,7 @@ fn curve_figure(curves: &[CurvePoint], timing: &Timing, results: &Results, test:
                     let walls: Vec<f64> = results
                         .runs
                         .iter()
-                        .filter(|r| r.method == name && r.trajectory == "heart")
-                        .filter(|r| r.metrics.iter().any(|x| x.test_ape_m.is_some()))
+                        .filter(|r| r.is_curve() && r.method == name)
                         .filter_map(|r| {
                             timing
                                 .runs
