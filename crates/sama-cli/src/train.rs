@@ -11,12 +11,10 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use sama_learn::collect::CollectSetup;
 use sama_learn::phase1::{evaluate_student, final_eval_seeds, IterationMetrics, Method, Progress};
 use sama_learn::phase2::evaluate_sama;
 use sama_learn::{RunDir, TrainConfig};
 use sama_sim::error::read_text;
-use sama_sim::{Scenario, Trajectory, Vehicle};
 
 /// Arguments of `sama train`.
 #[derive(Args, Debug)]
@@ -176,15 +174,9 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             (RunDir::create(&out, &config)?, config)
         }
     };
-    let vehicle = Vehicle::resolve(&config.vehicle)?;
-    let scenario = Scenario::resolve(&config.scenario)?;
-    let trajectory = Trajectory::resolve(&config.trajectory)?;
-    let setup = CollectSetup {
-        vehicle: &vehicle,
-        expert: &config.expert,
-        scenario: &scenario,
-        trajectory: &trajectory,
-    };
+    let world = sama_eval::train::TrainWorld::new(&config)?;
+    let setup = world.setup(&config);
+    let (scenario, trajectory) = (&world.scenario, &world.trajectory);
     let p1 = &config.phase1;
     eprintln!(
         "Phase 1: {} on {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
@@ -226,11 +218,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
 
     // final evaluation on fresh realizations: pi with the true z, and sama with ẑ
     let seeds = final_eval_seeds(args.final_eval);
-    let eval = evaluate_student(&setup, &scenario, &weights, &seeds)?;
+    let eval = evaluate_student(&setup, scenario, &weights, &seeds)?;
     let eval_sama = match weights.phi {
         Some(_) => Some(evaluate_sama(
             &setup,
-            &scenario,
+            scenario,
             &weights.to_safetensors().into(),
             &seeds,
         )?),

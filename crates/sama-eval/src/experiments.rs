@@ -370,6 +370,22 @@ impl ReproduceDir {
             .map_err(|e| EvalError::file(path, format!("unreadable step result: {e}")))
     }
 
+    /// The step result `data/<name>.json` if an earlier session wrote it (false), else
+    /// `compute`'s, written there (true).
+    fn cached<T: Serialize + DeserializeOwned>(
+        &self,
+        name: &str,
+        compute: impl FnOnce() -> Result<T, EvalError>,
+    ) -> Result<(T, bool), EvalError> {
+        let path = self.data(name);
+        if let Some(v) = self.read_json(&path)? {
+            return Ok((v, false));
+        }
+        let v = compute()?;
+        self.write_json(&path, &v)?;
+        Ok((v, true))
+    }
+
     fn data(&self, name: &str) -> PathBuf {
         self.root.join("data").join(format!("{name}.json"))
     }
@@ -522,53 +538,49 @@ impl Context<'_> {
         test: bool,
     ) -> Result<(RunRecord, bool), EvalError> {
         let name = run_name(method, trajectory, seed, test);
-        let record_path = self.dir.data(&format!("run-{name}"));
-        if let Some(r) = self.dir.read_json::<RunRecord>(&record_path)? {
-            return Ok((r, false));
-        }
-        let path = self.dir.run_path(&name);
-        let config = self.cfg.train_config(method, trajectory, seed, p1);
-        let mut run = if path.join("config.toml").exists() {
-            let (run, old) = RunDir::open(&path)?;
-            let same = TrainConfig {
-                sama_version: config.sama_version.clone(),
-                ..old
-            } == config;
-            if !same {
-                return Err(EvalError::file(
-                    &run.config_path(),
-                    "this run was made with other settings than this reproduction's",
-                ));
+        self.dir.cached(&format!("run-{name}"), || {
+            let path = self.dir.run_path(&name);
+            let config = self.cfg.train_config(method, trajectory, seed, p1);
+            let mut run = if path.join("config.toml").exists() {
+                let (run, old) = RunDir::open(&path)?;
+                let same = TrainConfig {
+                    sama_version: config.sama_version.clone(),
+                    ..old
+                } == config;
+                if !same {
+                    return Err(EvalError::file(
+                        &run.config_path(),
+                        "this run was made with other settings than this reproduction's",
+                    ));
+                }
+                run
+            } else {
+                RunDir::create(&path, &config)?
+            };
+            let test_scenario = Scenario::resolve("test")?;
+            let seeds = eval_seeds(p1.eval_episodes);
+            let trained = train(
+                &mut run,
+                &config,
+                phase2,
+                test.then_some((&test_scenario, seeds.as_slice())),
+                &Quiet,
+            )?;
+            let mut metrics: Vec<IterationMetrics> =
+                trained.phase1.into_iter().chain(trained.phase2).collect();
+            let wall_s = metrics.iter().map(|m| m.wall_s).collect();
+            for m in &mut metrics {
+                (m.wall_s, m.collect_s, m.train_s) = (0.0, 0.0, 0.0);
             }
-            run
-        } else {
-            RunDir::create(&path, &config)?
-        };
-        let test_scenario = Scenario::resolve("test")?;
-        let seeds = eval_seeds(p1.eval_episodes);
-        let trained = train(
-            &mut run,
-            &config,
-            phase2,
-            test.then_some((&test_scenario, seeds.as_slice())),
-            &Quiet,
-        )?;
-        let mut metrics: Vec<IterationMetrics> =
-            trained.phase1.into_iter().chain(trained.phase2).collect();
-        let wall_s = metrics.iter().map(|m| m.wall_s).collect();
-        for m in &mut metrics {
-            (m.wall_s, m.collect_s, m.train_s) = (0.0, 0.0, 0.0);
-        }
-        let r = RunRecord {
-            run: name,
-            method: method.to_string(),
-            trajectory: trajectory.into(),
-            seed,
-            metrics,
-            wall_s,
-        };
-        self.dir.write_json(&record_path, &r)?;
-        Ok((r, true))
+            Ok(RunRecord {
+                run: name.clone(),
+                method: method.to_string(),
+                trajectory: trajectory.into(),
+                seed,
+                metrics,
+                wall_s,
+            })
+        })
     }
 
     fn policy_dir(&self, method: Method, trajectory: &str) -> PathBuf {
@@ -831,22 +843,17 @@ impl Context<'_> {
                 trajectory,
                 scenario,
             } => {
-                let path = dir.data(&format!("table2-{trajectory}-{scenario}"));
-                let (col, fresh) = match dir.read_json(&path)? {
-                    Some(c) => (c, false),
-                    None => {
-                        let c = table2_column(
+                let (col, fresh) =
+                    dir.cached(&format!("table2-{trajectory}-{scenario}"), || {
+                        table2_column(
                             &self.vehicle,
                             &cfg.expert,
                             &Trajectory::resolve(trajectory)?,
                             &Scenario::resolve(scenario)?,
                             &self.prototypes(trajectory)?,
                             cfg.table_episodes,
-                        )?;
-                        dir.write_json(&path, &c)?;
-                        (c, true)
-                    }
-                };
+                        )
+                    })?;
                 results.table2.push(col);
                 fresh
             }
@@ -854,21 +861,15 @@ impl Context<'_> {
                 trajectory,
                 scenario,
             } => {
-                let path = dir.data(&format!("traces-{trajectory}-{scenario}"));
-                let (t, fresh) = match dir.read_json(&path)? {
-                    Some(t) => (t, false),
-                    None => {
-                        let t = traces(
-                            &self.vehicle,
-                            &cfg.expert,
-                            &Trajectory::resolve(trajectory)?,
-                            &Scenario::resolve(scenario)?,
-                            &self.prototypes(trajectory)?[..TABLE_CONTROLLERS.len()],
-                        );
-                        dir.write_json(&path, &t)?;
-                        (t, true)
-                    }
-                };
+                let (t, fresh) = dir.cached(&format!("traces-{trajectory}-{scenario}"), || {
+                    Ok(traces(
+                        &self.vehicle,
+                        &cfg.expert,
+                        &Trajectory::resolve(trajectory)?,
+                        &Scenario::resolve(scenario)?,
+                        &self.prototypes(trajectory)?[..TABLE_CONTROLLERS.len()],
+                    ))
+                })?;
                 results.traces.push(t);
                 fresh
             }

@@ -62,6 +62,38 @@ fn fill(metrics: &mut [IterationMetrics], evaluated: &[(usize, f64, f64)]) {
     }
 }
 
+/// The vehicle, training scenario and trajectory a training config names, resolved.
+#[derive(Debug, Clone)]
+pub struct TrainWorld {
+    /// The vehicle.
+    pub vehicle: Vehicle,
+    /// The training environment.
+    pub scenario: Scenario,
+    /// The trajectory.
+    pub trajectory: Trajectory,
+}
+
+impl TrainWorld {
+    /// Resolves the names (or files) of `config`.
+    pub fn new(config: &TrainConfig) -> Result<Self, EvalError> {
+        Ok(TrainWorld {
+            vehicle: Vehicle::resolve(&config.vehicle)?,
+            scenario: Scenario::resolve(&config.scenario)?,
+            trajectory: Trajectory::resolve(&config.trajectory)?,
+        })
+    }
+
+    /// What the demonstrations of `config` share.
+    pub fn setup<'a>(&'a self, config: &'a TrainConfig) -> CollectSetup<'a> {
+        CollectSetup {
+            vehicle: &self.vehicle,
+            expert: &config.expert,
+            scenario: &self.scenario,
+            trajectory: &self.trajectory,
+        }
+    }
+}
+
 /// Trains (or resumes) the run `run` with its `config`: Phase 1, then Phase 2 when `phase2`
 /// and the policy has a latent. With `test = Some((scenario, seeds))` every Phase-1 iteration
 /// is also evaluated on those realizations of `scenario` (`test_ape_m`, `test_robustness`).
@@ -73,15 +105,9 @@ pub fn train(
     test: Option<(&Scenario, &[u64])>,
     progress: &dyn Progress,
 ) -> Result<Trained, EvalError> {
-    let vehicle = Vehicle::resolve(&config.vehicle)?;
-    let scenario = Scenario::resolve(&config.scenario)?;
-    let trajectory = Trajectory::resolve(&config.trajectory)?;
-    let setup = CollectSetup {
-        vehicle: &vehicle,
-        expert: &config.expert,
-        scenario: &scenario,
-        trajectory: &trajectory,
-    };
+    let world = TrainWorld::new(config)?;
+    let setup = world.setup(config);
+    let scenario = &world.scenario;
     let outcome = match test {
         Some((test_scenario, seeds)) => {
             let mut store = TestEvalStore {
@@ -97,21 +123,14 @@ pub fn train(
                 &setup,
                 &config.phase1,
                 config.seed,
-                &scenario,
+                scenario,
                 &mut store,
                 progress,
             )?;
             fill(&mut o.metrics, &store.evaluated);
             o
         }
-        None => run_phase1(
-            &setup,
-            &config.phase1,
-            config.seed,
-            &scenario,
-            run,
-            progress,
-        )?,
+        None => run_phase1(&setup, &config.phase1, config.seed, scenario, run, progress)?,
     };
     let mut trained = Trained {
         weights: outcome.weights,
@@ -124,7 +143,7 @@ pub fn train(
             &config.phase2,
             &trained.weights,
             config.seed,
-            &scenario,
+            scenario,
             run,
             progress,
         )?;
