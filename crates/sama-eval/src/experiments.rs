@@ -226,7 +226,14 @@ impl ReproduceConfig {
 
 // cost model (measured on the 2-core machine, docs/benchmarks.md)
 const CORES: f64 = 2.0;
-const TRAIN_SAMPLES_PER_S: f64 = 65_000.0;
+
+/// pi+mu training samples per second on a dataset of `n` samples, two runs side by side:
+/// 65 k/s up to 20 k samples, 8 k/s less per doubling beyond (the data outgrow the caches),
+/// at least 45 k/s. Measured in session 6: sama-100-ft (about 21 k samples) 60 k/s, sama-50
+/// (60 k) 53 k/s, sama-100 (120 k) 47 k/s; `--quick` as predicted (7.0 min).
+fn train_samples_per_s(n: f64) -> f64 {
+    (65_000.0 - 8_000.0 * (n / 20_000.0).log2().max(0.0)).max(45_000.0)
+}
 const PHI_WINDOWS_PER_S: f64 = 45_000.0;
 const DEMO_S: f64 = 0.35;
 const EPISODE_POLICY_S: f64 = 0.12;
@@ -236,10 +243,10 @@ const EPISODE_RTMPC_DO_S: f64 = 3.2;
 fn phase1_cost_s(method: Method, p1: &Phase1Config) -> f64 {
     let labels = 200.0;
     let mut samples = labels * (1 + method.n_augment(0)) as f64;
-    let mut cost = p1.epochs_first as f64 * samples / TRAIN_SAMPLES_PER_S + DEMO_S;
+    let mut cost = p1.epochs_first as f64 * samples / train_samples_per_s(samples) + DEMO_S;
     for it in 1..=p1.iterations {
         samples += p1.demos_per_iteration as f64 * labels * (1 + method.n_augment(it)) as f64;
-        cost += p1.epochs as f64 * samples / TRAIN_SAMPLES_PER_S
+        cost += p1.epochs as f64 * samples / train_samples_per_s(samples)
             + p1.demos_per_iteration as f64 * DEMO_S / CORES;
     }
     cost + (p1.iterations + 1) as f64 * p1.eval_episodes as f64 * EPISODE_POLICY_S / CORES

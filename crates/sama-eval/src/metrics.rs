@@ -27,7 +27,7 @@ pub struct ControllerEval {
     /// Standard deviation over episodes of the episode APE [m].
     pub ape_std_m: f64,
     /// Fraction of episodes that completed without leaving the state constraint set
-    /// (docs/evaluation.md).
+    /// (tolerances: docs/reproduce.md).
     pub robustness: f64,
     /// Episodes that completed (with or without constraint violations).
     pub completed: usize,

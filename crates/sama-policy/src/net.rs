@@ -80,48 +80,55 @@ impl Dense {
     }
 
     /// y = W x + b (ReLU if `relu`). Each row is summed in eight lanes over the inputs in
-    /// blocks of eight, then the lanes in order, then the remaining inputs. Two rows go
-    /// together, so each block of x is loaded once for both (the arithmetic of each row is the
-    /// same as alone: the same bits).
+    /// blocks of eight, then the lanes in order, then the remaining inputs. [`ROWS`] rows go
+    /// together, so each block of x is loaded once for all of them, and their accumulators are
+    /// independent chains of additions the CPU can overlap (the arithmetic of each row is the
+    /// same as alone: the same bits for any grouping).
     #[inline]
     pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        let head = self.n_in - self.n_in % 8;
-        let lanes = |wc: &[u8], i: usize| {
+        let mut o = 0;
+        while o + ROWS <= self.n_out {
+            self.rows::<ROWS>(data, x, y, o, relu);
+            o += ROWS;
+        }
+        while o < self.n_out {
+            self.rows::<1>(data, x, y, o, relu);
+            o += 1;
+        }
+    }
+
+    /// Rows `o..o + R` of [`Dense::forward`].
+    #[inline(always)]
+    fn rows<const R: usize>(&self, data: &[u8], x: &[f32], y: &mut [f32], o: usize, relu: bool) {
+        let blocks = self.n_in / 8;
+        let lanes = |wc: &[u8; 32], i: usize| {
             f32::from_le_bytes([wc[4 * i], wc[4 * i + 1], wc[4 * i + 2], wc[4 * i + 3]])
         };
-        let mut o = 0;
-        while o + 2 <= self.n_out {
-            let (r0, r1) = (self.row(data, o), self.row(data, o + 1));
-            let (mut a0, mut a1) = ([0.0f32; 8], [0.0f32; 8]);
-            for ((w0, w1), xc) in r0[..4 * head]
-                .chunks_exact(32)
-                .zip(r1[..4 * head].chunks_exact(32))
-                .zip(x[..head].chunks_exact(8))
-            {
+        let w: [&[[u8; 32]]; R] =
+            core::array::from_fn(|r| &self.row(data, o + r).as_chunks::<32>().0[..blocks]);
+        let xb = &x.as_chunks::<8>().0[..blocks];
+        let mut acc = [[0.0f32; 8]; R];
+        for k in 0..blocks {
+            let xc = &xb[k];
+            for r in 0..R {
+                let wc = &w[r][k];
                 for i in 0..8 {
-                    a0[i] += lanes(w0, i) * xc[i];
-                    a1[i] += lanes(w1, i) * xc[i];
+                    acc[r][i] += lanes(wc, i) * xc[i];
                 }
             }
-            y[o] = self.finish(data, o, &a0, x, relu);
-            y[o + 1] = self.finish(data, o + 1, &a1, x, relu);
-            o += 2;
         }
-        if o < self.n_out {
-            let mut acc = [0.0f32; 8];
-            let r = self.row(data, o);
-            for (wc, xc) in r[..4 * head]
-                .chunks_exact(32)
-                .zip(x[..head].chunks_exact(8))
-            {
-                for i in 0..8 {
-                    acc[i] += lanes(wc, i) * xc[i];
-                }
-            }
-            y[o] = self.finish(data, o, &acc, x, relu);
+        for (r, a) in acc.iter().enumerate() {
+            y[o + r] = self.finish(data, o + r, a, x, relu);
         }
     }
 }
+
+/// Rows per pass of [`Dense::forward`]: 5 × 8 lanes of accumulators (ten 4-wide registers on
+/// x86-64's SSE2) is the most that stays in registers there. Measured (pi of SA, 312 → 256 →
+/// 256 → 6, `examples/time_act`, docs/benchmarks.md): 1 row 13.2 µs, 2 rows 12.5, 3 rows 11.5,
+/// 4 rows 10.6, **5 rows 10.3**, 6 rows 11.9, 8 rows 15.0 (spills). A microcontroller build
+/// (thumbv7em: 32 scalar f32 registers, no vector unit) should be timed on its own target.
+const ROWS: usize = 5;
 
 #[derive(Debug, Clone, Copy)]
 struct Mlp {
@@ -569,3 +576,43 @@ const PHI_NAMES: [(&str, &str); 6] = [
     ("phi.conv.4.weight", "phi.conv.4.bias"),
     ("phi.head.weight", "phi.head.bias"),
 ];
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::{Dense, F32s, ROWS};
+    use std::vec::Vec;
+
+    /// Rows taken [`ROWS`] at a time give the bits of rows taken one at a time, for widths
+    /// with and without a remainder of inputs (n_in % 8) and of rows (n_out % ROWS).
+    #[test]
+    fn grouped_rows_equal_single_rows_bit_for_bit() {
+        for (n_in, n_out) in [(5, 3), (8, 7), (13, 11), (18, 32), (312, 256), (256, 6)] {
+            let vals: Vec<f32> = (0..n_in * n_out + n_out)
+                .map(|i| (i as f32 * 0.618).sin() * 0.3)
+                .collect();
+            let data: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let d = Dense {
+                n_in,
+                n_out,
+                w: F32s(0),
+                b: F32s(4 * n_in * n_out),
+            };
+            let x: Vec<f32> = (0..n_in).map(|i| (i as f32 * 0.37).cos()).collect();
+            for relu in [false, true] {
+                let mut grouped = std::vec![0.0f32; n_out];
+                d.forward(&data, &x, &mut grouped, relu);
+                let mut single = std::vec![0.0f32; n_out];
+                for o in 0..n_out {
+                    d.rows::<1>(&data, &x, &mut single, o, relu);
+                }
+                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&grouped),
+                    bits(&single),
+                    "{n_in} → {n_out}, ROWS {ROWS}"
+                );
+            }
+        }
+    }
+}
