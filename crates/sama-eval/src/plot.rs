@@ -60,6 +60,8 @@ pub struct Panel {
     pub vlines: Vec<f64>,
     /// Same scale on both axes (top views).
     pub equal_aspect: bool,
+    /// Fixed x range (default: the data's, padded).
+    pub x_range: Option<(f64, f64)>,
     /// Fixed y range (default: the data's, padded).
     pub y_range: Option<(f64, f64)>,
     /// Upper limit of the y range (a diverged episode would flatten the others).
@@ -202,6 +204,9 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
         (a - d, b + d)
     };
     let (mut xr, mut yr) = (pad(x0, x1), pad(y0, y1));
+    if let Some(r) = panel.x_range {
+        xr = r;
+    }
     if let Some(r) = panel.y_range {
         yr = r;
     }
@@ -271,8 +276,17 @@ fn draw_panel<DB: DrawingBackend>(
             chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?
         };
         if !s.name.is_empty() {
+            let dashed = s.dashed;
             drawn.label(&s.name).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                // a dashed series shows two dashes in the legend
+                let (a, b) = if dashed {
+                    (x + 7, x + 11)
+                } else {
+                    (x + 9, x + 9)
+                };
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (a - x, 0)], c.stroke_width(2))
+                    + PathElement::new(vec![(b - x, 0), (18, 0)], c.stroke_width(2))
             });
         }
         if s.markers {

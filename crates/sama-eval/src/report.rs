@@ -243,6 +243,13 @@ fn windy_error_m(trace: &Trace) -> f64 {
 fn fig5(traces: &crate::experiments::Traces) -> Figure {
     let windy = traces.traces.first().map(spans).unwrap_or_default();
     let shade = format!("reference in p_x ≤ 0 ({})", traces.scenario);
+    // both panels on the time axis of the longest episode (a diverged one ends early)
+    let t_end = traces
+        .traces
+        .iter()
+        .filter_map(|t| t.t.last().copied())
+        .fold(0.0, f64::max);
+    let x_range = Some((0.0, ((t_end / 0.5).ceil() * 0.5).max(0.5)));
     let err = Panel {
         title: "Position error (axis clipped at 2 m; a diverged episode ends early)".into(),
         x_label: "t [s]".into(),
@@ -260,6 +267,7 @@ fn fig5(traces: &crate::experiments::Traces) -> Figure {
             .collect(),
         shade_x: windy.clone(),
         shade_label: shade.clone(),
+        x_range,
         y_max: Some(1.5),
         headroom: 0.3,
         ..Panel::default()
@@ -292,6 +300,7 @@ fn fig5(traces: &crate::experiments::Traces) -> Figure {
             series,
             shade_x: windy,
             shade_label: shade,
+            x_range,
             headroom: 0.35,
             ..Panel::default()
         });
