@@ -401,9 +401,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         let row = sama_eval::evaluate(name, proto, &setup, &seeds)?;
         eprintln!(
             "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
-            row.ape_mean_m,
-            row.ape_std_m,
-            100.0 * row.robustness,
+            row.summary.ape_mean_m,
+            row.summary.ape_std_m,
+            100.0 * row.summary.robustness,
             row.latent_r2
                 .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}")),
             args.episodes,

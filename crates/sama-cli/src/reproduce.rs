@@ -112,7 +112,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
             col.rows
                 .iter()
                 .find(|r| r.controller == name)
-                .map_or(f64::NAN, |r| r.ape_mean_m)
+                .map_or(f64::NAN, |r| r.summary.ape_mean_m)
         };
         eprintln!(
             "Table II {} + {}: expert {:.3}, rtmpc-do {:.3}, sa {:.3}, sama {:.3} m",

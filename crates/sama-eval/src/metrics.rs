@@ -6,7 +6,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use sama_learn::phase2::evaluate_sama;
-use sama_learn::CollectSetup;
+use sama_learn::{CollectSetup, EvalSummary};
 use sama_sim::{
     run_episode, Controller, ControllerStats, Environment, Episode, EpisodeConfig, Observation,
     RotorThrusts,
@@ -15,22 +15,16 @@ use sama_sim::{
 use crate::controllers::Prototype;
 use crate::EvalError;
 
-/// APE and robustness of one controller over seeded episodes (one row of `sama eval`).
+/// APE and robustness of one controller over seeded episodes (one row of `sama eval`);
+/// robustness tolerances: docs/reproduce.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerEval {
     /// The controller's name.
     pub controller: String,
-    /// Episodes flown.
-    pub episodes: usize,
-    /// Mean over episodes of the episode APE [m].
-    pub ape_mean_m: f64,
-    /// Standard deviation over episodes of the episode APE [m].
-    pub ape_std_m: f64,
-    /// Fraction of episodes that completed without leaving the state constraint set
-    /// (tolerances: docs/reproduce.md).
-    pub robustness: f64,
-    /// Episodes that completed (with or without constraint violations).
-    pub completed: usize,
+    /// APE mean and SD, robustness, episodes flown and completed (in JSON, fields of this
+    /// object).
+    #[serde(flatten)]
+    pub summary: EvalSummary,
     /// `sama`: mean over episodes of the pooled R² of ẑ against z = mu(e).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub latent_r2: Option<f64>,
@@ -66,11 +60,7 @@ pub fn evaluate(
     };
     Ok(ControllerEval {
         controller: name.to_string(),
-        episodes: eval.episodes,
-        ape_mean_m: eval.ape_mean_m,
-        ape_std_m: eval.ape_std_m,
-        robustness: eval.robustness,
-        completed: eval.completed,
+        summary: eval,
         latent_r2: r2.map(|r| r.0),
         latent_r2_per_dim: r2.map(|r| r.1),
     })

@@ -61,7 +61,7 @@ fn ape(results: &Results, case: usize, controller: &str) -> f64 {
         .table2
         .get(case)
         .and_then(|c| c.rows.iter().find(|r| r.controller == controller))
-        .map_or(f64::NAN, |r| r.ape_mean_m)
+        .map_or(f64::NAN, |r| r.summary.ape_mean_m)
 }
 
 /// The checks of the claims on `results` with their `curves`.
@@ -487,8 +487,8 @@ fn markdown(f: &ResultsFile, timing: &Timing, total_s: f64, figs: &[(&str, Strin
             .and_then(|col| col.rows.iter().find(|x| x.controller == name))
             .map_or(("–".into(), "–".into()), |x| {
                 (
-                    format!("{:.3} ± {:.3}", x.ape_mean_m, x.ape_std_m),
-                    format!("{:.0} %", 100.0 * x.robustness),
+                    format!("{:.3} ± {:.3}", x.summary.ape_mean_m, x.summary.ape_std_m),
+                    format!("{:.0} %", 100.0 * x.summary.robustness),
                 )
             })
     };
