@@ -278,15 +278,11 @@ fn draw_panel<DB: DrawingBackend>(
         if !s.name.is_empty() {
             let dashed = s.dashed;
             drawn.label(&s.name).legend(move |(x, y)| {
-                // a dashed series shows two dashes in the legend
-                let (a, b) = if dashed {
-                    (x + 7, x + 11)
-                } else {
-                    (x + 9, x + 9)
-                };
+                // 18 px of line; a dashed series shows it as two dashes with a gap
+                let (end, start) = if dashed { (7, 11) } else { (9, 9) };
                 EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (a - x, 0)], c.stroke_width(2))
-                    + PathElement::new(vec![(b - x, 0), (18, 0)], c.stroke_width(2))
+                    + PathElement::new(vec![(0, 0), (end, 0)], c.stroke_width(2))
+                    + PathElement::new(vec![(start, 0), (18, 0)], c.stroke_width(2))
             });
         }
         if s.markers {
