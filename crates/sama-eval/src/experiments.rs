@@ -226,6 +226,11 @@ impl ReproduceConfig {
 
 // cost model (measured on the 2-core machine, docs/benchmarks.md)
 const CORES: f64 = 2.0;
+const PHI_WINDOWS_PER_S: f64 = 45_000.0;
+const DEMO_S: f64 = 0.35;
+const EPISODE_POLICY_S: f64 = 0.12;
+const EPISODE_EXPERT_S: f64 = 1.6;
+const EPISODE_RTMPC_DO_S: f64 = 3.2;
 
 /// pi+mu training samples per second on a dataset of `n` samples, two runs side by side:
 /// 65 k/s up to 20 k samples, 8 k/s less per doubling beyond (the data outgrow the caches),
@@ -234,11 +239,6 @@ const CORES: f64 = 2.0;
 fn train_samples_per_s(n: f64) -> f64 {
     (65_000.0 - 8_000.0 * (n / 20_000.0).log2().max(0.0)).max(45_000.0)
 }
-const PHI_WINDOWS_PER_S: f64 = 45_000.0;
-const DEMO_S: f64 = 0.35;
-const EPISODE_POLICY_S: f64 = 0.12;
-const EPISODE_EXPERT_S: f64 = 1.6;
-const EPISODE_RTMPC_DO_S: f64 = 3.2;
 
 fn phase1_cost_s(method: Method, p1: &Phase1Config) -> f64 {
     let labels = 200.0;
