@@ -1,12 +1,15 @@
-//! Criterion benchmarks of the expert's pieces: one QP solve (per-axis IPM, coupled IPM,
-//! Clarabel) on a QP taken from a closed-loop heart episode under wind, and one UKF step.
+//! Criterion benchmarks of the expert's pieces: one QP solve (per-axis active set cold and
+//! warm, coupled IPM, Clarabel) on a QP taken from a closed-loop heart episode under wind, a
+//! re-design, and one UKF step.
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use sama_control::oracle::solve_clarabel;
-use sama_control::split::SplitIpm;
+use sama_control::split::SplitQp;
+use sama_control::tube::TubeDraws;
 use sama_control::{
-    DisturbanceUkf, Expert, IpmSettings, OcpQp, RiccatiIpm, RtmpcConfig, UkfNoise, NU, NX,
+    DisturbanceUkf, Expert, IpmSettings, OcpQp, RiccatiIpm, RtmpcConfig, RtmpcDesign, UkfNoise, NU,
+    NX,
 };
 use sama_sim::{run_episode, Environment, EpisodeConfig, Scenario, Trajectory, Vehicle};
 
@@ -33,13 +36,16 @@ fn closed_loop_qp() -> OcpQp<NX, NU> {
 
 fn qp(c: &mut Criterion) {
     let qp = closed_loop_qp();
-    let mut split = SplitIpm::new(IpmSettings::default());
+    let mut split = SplitQp::new(IpmSettings::default());
     c.bench_function("qp_split_cold", |b| {
         b.iter(|| {
             split.reset();
             split.solve(black_box(&qp))
         })
     });
+    // warm: started from the active set of the same QP's previous solve (the expert re-solves
+    // every 2 ms, and the active set rarely changes in between)
+    c.bench_function("qp_split_warm", |b| b.iter(|| split.solve(black_box(&qp))));
     let mut coupled = RiccatiIpm::<NX, NU>::default();
     c.bench_function("qp_coupled_cold", |b| {
         b.iter(|| {
@@ -61,5 +67,15 @@ fn ukf(c: &mut Criterion) {
     c.bench_function("ukf_step", |b| b.iter(|| ukf.step(black_box(&x), Some(&f))));
 }
 
-criterion_group!(benches, qp, ukf);
+fn design(c: &mut Criterion) {
+    let vehicle = Vehicle::hexacopter();
+    let cfg = RtmpcConfig::default();
+    let draws = TubeDraws::new(&cfg.tube_settings());
+    let e = vehicle.nominal_params();
+    c.bench_function("redesign", |b| {
+        b.iter(|| RtmpcDesign::with_draws(&vehicle, black_box(&e), &cfg, &draws))
+    });
+}
+
+criterion_group!(benches, qp, design, ukf);
 criterion_main!(benches);

@@ -11,9 +11,7 @@
 //! Riccati iteration needs thousands of steps. Checked against scipy's `solve_discrete_are`.
 #![allow(non_snake_case)]
 
-use nalgebra::SMatrix;
-
-use crate::linearize::{NU as M, NX as N};
+use nalgebra::{Const, DimMin, SMatrix};
 
 /// Why the DARE could not be solved.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -26,13 +24,17 @@ pub enum DareError {
     NotConverged(usize),
 }
 
-/// The stabilizing solution P of the DARE for (A, B, Q, R).
-pub fn solve_dare(
+/// The stabilizing solution P of the DARE for (A, B, Q, R) (N states, M inputs).
+pub fn solve_dare<const N: usize, const M: usize>(
     A: &SMatrix<f64, N, N>,
     B: &SMatrix<f64, N, M>,
     Q: &SMatrix<f64, N, N>,
     R: &SMatrix<f64, M, M>,
-) -> Result<SMatrix<f64, N, N>, DareError> {
+) -> Result<SMatrix<f64, N, N>, DareError>
+where
+    Const<N>: DimMin<Const<N>, Output = Const<N>>,
+    Const<M>: DimMin<Const<M>, Output = Const<M>>,
+{
     const MAX_DOUBLINGS: usize = 60;
     let R_inv = R.try_inverse().ok_or(DareError::Singular)?;
     let I = SMatrix::<f64, N, N>::identity();
@@ -57,12 +59,16 @@ pub fn solve_dare(
 }
 
 /// The LQR gain K (u = K x) and the DARE solution P for (A, B, Q, R).
-pub fn lqr(
+pub fn lqr<const N: usize, const M: usize>(
     A: &SMatrix<f64, N, N>,
     B: &SMatrix<f64, N, M>,
     Q: &SMatrix<f64, N, N>,
     R: &SMatrix<f64, M, M>,
-) -> Result<(SMatrix<f64, M, N>, SMatrix<f64, N, N>), DareError> {
+) -> Result<(SMatrix<f64, M, N>, SMatrix<f64, N, N>), DareError>
+where
+    Const<N>: DimMin<Const<N>, Output = Const<N>>,
+    Const<M>: DimMin<Const<M>, Output = Const<M>>,
+{
     let P = solve_dare(A, B, Q, R)?;
     let S = R + B.transpose() * P * B;
     let K = -S

@@ -5,12 +5,13 @@
 //! §III-A), and the controllers built on them.
 //!
 //! Robust Tube MPC (paper eq. 2–5) with its Monte-Carlo tube, a structure-exploiting Riccati
-//! interior-point QP solver and the exact per-axis split of the hover QP (Clarabel as the test
-//! oracle and fallback), and a UKF disturbance observer.
+//! interior-point QP solver, the exact per-axis split of the hover QP with a dense dual active
+//! set per axis (Clarabel as the test oracle and fallback), and a UKF disturbance observer.
 //!
 //! Controllers: [`Lqr`] (`lqr`), [`Expert`] (`expert`, RTMPC with the true e), [`RtmpcDo`]
 //! (`rtmpc-do`, RTMPC with the UKF's disturbance estimate).
 
+pub mod active_set;
 pub mod dare;
 pub mod discretize;
 pub mod input;

@@ -7,8 +7,9 @@
 //! 2. the QP of eq. 3–5 is built: stage references from the window with the tilt that the
 //!    reference's acceleration, drag and the known external force need, x̌_0 ∈ [x − z, x + z]
 //!    ∩ (X ⊖ Z), x̌_i ∈ X ⊖ Z, ǔ_i ∈ U ⊖ KZ;
-//! 3. it is solved by the per-axis IPM when it decouples, else by the coupled one; Clarabel
-//!    takes over if ours does not converge;
+//! 3. it is solved per axis when it decouples (the dense active set of
+//!    [`crate::active_set`], the Riccati IPM on the axis where that does not finish), else by
+//!    the coupled Riccati IPM; Clarabel takes over if ours does not converge;
 //! 4. the ancillary law u = ǔ_0* + K (x − x̌_0*) (eq. 2) gives (δf, τ), tilt-compensated and
 //!    mixed to rotor thrusts ([`crate::input`]).
 //!
@@ -29,15 +30,15 @@ use sama_sim::{
     RotorThrusts, State, Vehicle, DT_S, GRAVITY, WINDOW_DT,
 };
 
-use crate::dare::{lqr, DareError};
-use crate::discretize::{zero_order_hold, zero_order_hold_disturbance, DiscreteModel};
+use crate::dare::DareError;
+use crate::discretize::DiscreteModel;
 use crate::input::{rotor_thrusts, state_error, wrap_angle};
 use crate::linearize::{disturbance_input, hover_jacobian, NU, NW, NX};
 use crate::lqr::LqrWeights;
 use crate::oracle::solve_clarabel;
 use crate::qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
-use crate::split::{decouples, SplitIpm};
-use crate::tube::{monte_carlo_tube, TubeSettings};
+use crate::split::{decouples, full_design, per_axis_design, DesignWeights, ModelDesign, SplitQp};
+use crate::tube::{monte_carlo_tube, TubeDraws, TubeSettings};
 
 /// Everything of the expert that is configuration (docs/expert.md gives the reasons for each
 /// default). Loaded from TOML with [`RtmpcConfig::from_toml`]; `configs/expert.toml` holds the
@@ -98,6 +99,15 @@ impl Default for RtmpcConfig {
 }
 
 impl RtmpcConfig {
+    /// The Monte-Carlo tube's settings.
+    pub fn tube_settings(&self) -> TubeSettings {
+        TubeSettings {
+            rollouts: self.tube_rollouts,
+            steps: self.tube_steps,
+            seed: self.tube_seed,
+        }
+    }
+
     /// Parses and validates a TOML expert config; errors name `file`, the field and the rule.
     pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
         let cfg: RtmpcConfig = sama_sim::error::parse_toml(text, file)?;
@@ -221,18 +231,38 @@ pub struct RtmpcDesign {
 impl RtmpcDesign {
     /// The design for `e` on `vehicle` (its state bounds and training ranges).
     pub fn new(vehicle: &Vehicle, e: &EnvParams, cfg: &RtmpcConfig) -> Result<Self, DesignError> {
+        Self::with_draws(vehicle, e, cfg, &TubeDraws::new(&cfg.tube_settings()))
+    }
+
+    /// [`RtmpcDesign::new`] with the tube's random numbers drawn beforehand (they do not
+    /// depend on e; an [`Rtmpc`] draws them once). `draws` must be of `cfg.tube_settings()`.
+    pub fn with_draws(
+        vehicle: &Vehicle,
+        e: &EnvParams,
+        cfg: &RtmpcConfig,
+        draws: &TubeDraws,
+    ) -> Result<Self, DesignError> {
+        debug_assert_eq!(draws.settings(), &cfg.tube_settings());
         let cont = hover_jacobian(e);
         let G = disturbance_input(e);
-        let plan = zero_order_hold(&cont, cfg.dt_plan_s);
-        let fine = zero_order_hold(&cont, DT_S);
-        let plan_G = zero_order_hold_disturbance(&cont, &G, cfg.dt_plan_s);
-        let fine_G = zero_order_hold_disturbance(&cont, &G, DT_S);
-        let Q = SMatrix::from_diagonal(&cfg.q_diag.into());
-        let R = SMatrix::from_diagonal(&cfg.r_diag.into());
-        let (_, P) = lqr(&plan.A, &plan.B, &Q, &R)?;
-        let Qa = SMatrix::from_diagonal(&cfg.ancillary_q_diag.into());
-        let Ra = SMatrix::from_diagonal(&cfg.ancillary_r_diag.into());
-        let (K, _) = lqr(&fine.A, &fine.B, &Qa, &Ra)?;
+        let weights = DesignWeights {
+            Q: SMatrix::from_diagonal(&cfg.q_diag.into()),
+            R: SMatrix::from_diagonal(&cfg.r_diag.into()),
+            Qa: SMatrix::from_diagonal(&cfg.ancillary_q_diag.into()),
+            Ra: SMatrix::from_diagonal(&cfg.ancillary_r_diag.into()),
+        };
+        let ModelDesign {
+            plan,
+            fine,
+            plan_G,
+            fine_G,
+            P,
+            K,
+        } = match per_axis_design(&cont, &G, cfg.dt_plan_s, DT_S, &weights) {
+            Some(d) => d?,
+            None => full_design(&cont, &G, cfg.dt_plan_s, DT_S, &weights)?,
+        };
+        let (Q, R) = (weights.Q, weights.R);
         let tr = vehicle.train_ranges();
         let half = |r: [f64; 2]| 0.5 * (r[1] - r[0]) * cfg.disturbance_fraction;
         let w_max = SVector::<f64, NW>::from([
@@ -243,18 +273,7 @@ impl RtmpcDesign {
             half(tr.text_y),
             half(tr.text_z),
         ]);
-        let tube = monte_carlo_tube(
-            &fine.A,
-            &fine.B,
-            &K,
-            &fine_G,
-            &w_max,
-            &TubeSettings {
-                rollouts: cfg.tube_rollouts,
-                steps: cfg.tube_steps,
-                seed: cfg.tube_seed,
-            },
-        );
+        let tube = monte_carlo_tube(&fine.A, &fine.B, &K, &fine_G, &w_max, draws);
         let (lo, hi) = vehicle.state_bounds().as_box();
         let x_lo = SVector::<f64, NX>::from(lo) + tube;
         let x_hi = SVector::<f64, NX>::from(hi) - tube;
@@ -393,7 +412,7 @@ pub struct RtmpcStats {
     pub solves: usize,
     /// Solves by the per-axis path.
     pub split_solves: usize,
-    /// Solves where our IPM did not return Solved.
+    /// Solves where our solvers did not return Solved.
     pub solver_failures: usize,
     /// Of those, how many Clarabel then solved.
     pub oracle_rescues: usize,
@@ -403,7 +422,8 @@ pub struct RtmpcStats {
     pub designs: usize,
     /// Wall time spent on designs [s] (not part of any result).
     pub design_time_s: f64,
-    /// Total IPM iterations.
+    /// Total iterations (per solve the largest of the axes: active-set changes, or IPM
+    /// iterations where the IPM solved).
     pub iterations: usize,
 }
 
@@ -530,7 +550,9 @@ pub struct Rtmpc {
     vehicle: Vehicle,
     cfg: RtmpcConfig,
     cache: HashMap<DesignKey, Rc<RtmpcDesign>>,
-    split: SplitIpm,
+    /// The tube's random numbers, drawn once for all designs.
+    draws: TubeDraws,
+    split: SplitQp,
     coupled: RiccatiIpm<NX, NU>,
     qp: OcpQp<NX, NU>,
     plan: Option<Plan>,
@@ -548,7 +570,8 @@ impl Rtmpc {
             vehicle: vehicle.clone(),
             cfg: cfg.clone(),
             cache: HashMap::new(),
-            split: SplitIpm::new(settings),
+            draws: TubeDraws::new(&cfg.tube_settings()),
+            split: SplitQp::new(settings),
             coupled: RiccatiIpm::new(settings),
             qp: OcpQp::zeros(n),
             plan: None,
@@ -603,7 +626,12 @@ impl Rtmpc {
             return Ok(d.clone());
         }
         let t0 = Instant::now();
-        let d = Rc::new(RtmpcDesign::new(&self.vehicle, e, &self.cfg)?);
+        let d = Rc::new(RtmpcDesign::with_draws(
+            &self.vehicle,
+            e,
+            &self.cfg,
+            &self.draws,
+        )?);
         self.stats.designs += 1;
         self.stats.design_time_s += t0.elapsed().as_secs_f64();
         if self.cache.len() >= DESIGN_CACHE_SIZE {

@@ -12,10 +12,13 @@
 //! through its affine term, so W only has to cover what remains.
 #![allow(non_snake_case)]
 
+use std::sync::Arc;
+
 use nalgebra::{SMatrix, SVector};
-use sama_sim::process::{seeded_rng, uniform};
+use sama_sim::process::{seeded_rng, unit_uniform};
 
 use crate::linearize::{NU, NW, NX};
+use crate::split::{AXIS_X, AXIS_Y, AXIS_YAW, AXIS_Z};
 
 /// Settings of the Monte-Carlo tube.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,26 +31,310 @@ pub struct TubeSettings {
     pub seed: u64,
 }
 
+/// The random numbers of the tube's rollouts, uniform in [0, 1), NW per step: the same for
+/// every design (W is fixed by the training ranges), so an expert draws them once and each
+/// re-design only scales them. Cheap to clone (shared).
+#[derive(Debug, Clone)]
+pub struct TubeDraws {
+    settings: TubeSettings,
+    unit: Arc<[f64]>,
+}
+
+impl TubeDraws {
+    /// The draws of `settings`.
+    pub fn new(settings: &TubeSettings) -> Self {
+        let mut rng = seeded_rng(settings.seed, 0x7475_6265); // "tube"
+        let unit = (0..settings.rollouts * settings.steps * NW)
+            .map(|_| unit_uniform(&mut rng))
+            .collect();
+        TubeDraws {
+            settings: *settings,
+            unit,
+        }
+    }
+
+    /// The settings they were drawn for.
+    pub fn settings(&self) -> &TubeSettings {
+        &self.settings
+    }
+}
+
 /// The half-widths z of the Monte-Carlo tube for the closed loop A + B K with disturbance
-/// input G and w uniform in [−w_max, w_max].
+/// input G and w uniform in [−w_max, w_max] (each w_j = −w_max,j + 2 w_max,j · u from the
+/// draws, as [`sama_sim::process::uniform`] computes it).
+///
+/// When A + B K and G are block diagonal on the four hover axes ([`crate::split`]) — the
+/// hover model's K always is — each axis is rolled out on its own with 4 × 4 blocks: the same
+/// products in the same order without the exact zeros, so the same bits as the dense loop
+/// (`tube_axes_equal_the_dense_loop_bit_for_bit`), about four times faster.
 pub fn monte_carlo_tube(
     A: &SMatrix<f64, NX, NX>,
     B: &SMatrix<f64, NX, NU>,
     K: &SMatrix<f64, NU, NX>,
     G: &SMatrix<f64, NX, NW>,
     w_max: &SVector<f64, NW>,
-    settings: &TubeSettings,
+    draws: &TubeDraws,
 ) -> SVector<f64, NX> {
     let A_K = A + B * K;
-    let mut rng = seeded_rng(settings.seed, 0x7475_6265); // "tube"
+    let lo = -w_max;
+    let span = w_max - lo;
     let mut z = SVector::<f64, NX>::zeros();
-    for _ in 0..settings.rollouts {
-        let mut e = SVector::<f64, NX>::zeros();
-        for _ in 0..settings.steps {
-            let w = SVector::<f64, NW>::from_fn(|j, _| uniform(&mut rng, -w_max[j], w_max[j]));
-            e = A_K * e + G * w;
-            z = z.sup(&e.abs());
+    let axes: [&[usize]; 4] = [&AXIS_X.0, &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0];
+    let Some(blocks) = axis_blocks(&A_K, G, &axes) else {
+        dense_tube(&A_K, G, &lo, &span, draws, &mut z);
+        return z;
+    };
+    for (states, block) in axes.iter().zip(&blocks) {
+        let za = axis_tube(block, &lo, &span, draws);
+        for (r, &i) in states.iter().enumerate() {
+            z[i] = za[r];
         }
     }
     z
+}
+
+/// The closed loop of one axis, padded to 4 states and 2 disturbance entries with zeros
+/// (adding an exact zero leaves a sum's bits unchanged).
+#[derive(Debug, Clone, Copy)]
+struct AxisBlock {
+    a: [[f64; 4]; 4],
+    g: [[f64; 2]; 4],
+    /// The entries of w that enter this axis (padding repeats the first with a zero column).
+    w: [usize; 2],
+    /// The axis's states and entries of w (at most 4 and 2).
+    dims: (usize, usize),
+}
+
+/// The blocks of A_K and G on `axes`, or None if any entry couples two axes or an axis takes
+/// more than two entries of w.
+fn axis_blocks(
+    A_K: &SMatrix<f64, NX, NX>,
+    G: &SMatrix<f64, NX, NW>,
+    axes: &[&[usize]; 4],
+) -> Option<[AxisBlock; 4]> {
+    let mut axis_of = [usize::MAX; NX];
+    for (k, states) in axes.iter().enumerate() {
+        for &i in states.iter() {
+            axis_of[i] = k;
+        }
+    }
+    let mut w_axis = [usize::MAX; NW];
+    for i in 0..NX {
+        for j in 0..NX {
+            if axis_of[i] != axis_of[j] && A_K[(i, j)] != 0.0 {
+                return None;
+            }
+        }
+        for k in 0..NW {
+            if G[(i, k)] != 0.0 {
+                if w_axis[k] != usize::MAX && w_axis[k] != axis_of[i] {
+                    return None;
+                }
+                w_axis[k] = axis_of[i];
+            }
+        }
+    }
+    let mut blocks = [AxisBlock {
+        a: [[0.0; 4]; 4],
+        g: [[0.0; 2]; 4],
+        w: [0; 2],
+        dims: (0, 0),
+    }; 4];
+    for (k, states) in axes.iter().enumerate() {
+        let ws: Vec<usize> = (0..NW).filter(|&j| w_axis[j] == k).collect();
+        if ws.len() > 2 || states.len() > 4 {
+            return None;
+        }
+        let b = &mut blocks[k];
+        b.dims = (states.len(), ws.len());
+        for (c, &j) in ws.iter().enumerate() {
+            b.w[c] = j;
+        }
+        for (r, &i) in states.iter().enumerate() {
+            for (c, &j) in states.iter().enumerate() {
+                b.a[r][c] = A_K[(i, j)];
+            }
+            for (c, &j) in ws.iter().enumerate() {
+                b.g[r][c] = G[(i, j)];
+            }
+        }
+    }
+    Some(blocks)
+}
+
+/// One axis's rollouts: e ← A e + G w per step, z = max |e|. The sums run over ascending
+/// state and disturbance indices, as nalgebra's dense product does. Rollouts are independent,
+/// so four run side by side (the same arithmetic per rollout; the maximum does not depend on
+/// the order).
+fn axis_tube(
+    b: &AxisBlock,
+    lo: &SVector<f64, NW>,
+    span: &SVector<f64, NW>,
+    draws: &TubeDraws,
+) -> [f64; 4] {
+    const GROUP: usize = 4;
+    let rollouts = draws.settings.rollouts;
+    let mut z = [0.0_f64; 4];
+    let mut r = 0;
+    let group = |g: usize, r: usize, z: &mut [f64; 4]| match (b.dims, g) {
+        ((2, 1), GROUP) => rollout_group::<2, 1, GROUP>(b, lo, span, draws, r, z),
+        ((2, 1), _) => rollout_group::<2, 1, 1>(b, lo, span, draws, r, z),
+        (_, GROUP) => rollout_group::<4, 2, GROUP>(b, lo, span, draws, r, z),
+        _ => rollout_group::<4, 2, 1>(b, lo, span, draws, r, z),
+    };
+    while r + GROUP <= rollouts {
+        group(GROUP, r, &mut z);
+        r += GROUP;
+    }
+    while r < rollouts {
+        group(1, r, &mut z);
+        r += 1;
+    }
+    z
+}
+
+/// Rollouts `first` … `first + G − 1` of one axis with its first S states and W entries of w
+/// (the rest of the block is zero), their maxima folded into `z`.
+fn rollout_group<const S: usize, const W: usize, const G: usize>(
+    b: &AxisBlock,
+    lo: &SVector<f64, NW>,
+    span: &SVector<f64, NW>,
+    draws: &TubeDraws,
+    first: usize,
+    z: &mut [f64; 4],
+) {
+    let steps = draws.settings.steps;
+    let mut e = [[0.0_f64; S]; G];
+    let mut zg = [[0.0_f64; S]; G];
+    for s in 0..steps {
+        for (g, (eg, zg)) in e.iter_mut().zip(zg.iter_mut()).enumerate() {
+            let at = ((first + g) * steps + s) * NW;
+            let u = &draws.unit[at..at + NW];
+            let w: [f64; W] = std::array::from_fn(|c| lo[b.w[c]] + span[b.w[c]] * u[b.w[c]]);
+            let next: [f64; S] = std::array::from_fn(|i| {
+                let (a, gi) = (&b.a[i], &b.g[i]);
+                let mut ae = a[0] * eg[0];
+                for j in 1..S {
+                    ae += a[j] * eg[j];
+                }
+                let mut gw = gi[0] * w[0];
+                for c in 1..W {
+                    gw += gi[c] * w[c];
+                }
+                ae + gw
+            });
+            *eg = next;
+            for (zi, ei) in zg.iter_mut().zip(eg.iter()) {
+                *zi = zi.max(ei.abs());
+            }
+        }
+    }
+    for zg in &zg {
+        for (zi, v) in z.iter_mut().zip(zg) {
+            *zi = zi.max(*v);
+        }
+    }
+}
+
+/// The rollouts with the full matrices (any A_K, G).
+fn dense_tube(
+    A_K: &SMatrix<f64, NX, NX>,
+    G: &SMatrix<f64, NX, NW>,
+    lo: &SVector<f64, NW>,
+    span: &SVector<f64, NW>,
+    draws: &TubeDraws,
+    z: &mut SVector<f64, NX>,
+) {
+    let TubeSettings {
+        rollouts, steps, ..
+    } = draws.settings;
+    for r in 0..rollouts {
+        let mut e = SVector::<f64, NX>::zeros();
+        let base = r * steps * NW;
+        for u in draws.unit[base..base + steps * NW].chunks_exact(NW) {
+            let w = SVector::<f64, NW>::from_fn(|j, _| lo[j] + span[j] * u[j]);
+            e = A_K * e + G * w;
+            *z = z.sup(&e.abs());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sama_sim::process::uniform;
+    use sama_sim::Vehicle;
+
+    use crate::{
+        disturbance_input, hover_jacobian, lqr, zero_order_hold, zero_order_hold_disturbance,
+    };
+
+    /// The loop as it was before the per-axis path: draws from the generator, dense products.
+    fn reference_tube(
+        A: &SMatrix<f64, NX, NX>,
+        B: &SMatrix<f64, NX, NU>,
+        K: &SMatrix<f64, NU, NX>,
+        G: &SMatrix<f64, NX, NW>,
+        w_max: &SVector<f64, NW>,
+        settings: &TubeSettings,
+    ) -> SVector<f64, NX> {
+        let A_K = A + B * K;
+        let mut rng = seeded_rng(settings.seed, 0x7475_6265);
+        let mut z = SVector::<f64, NX>::zeros();
+        for _ in 0..settings.rollouts {
+            let mut e = SVector::<f64, NX>::zeros();
+            for _ in 0..settings.steps {
+                let w = SVector::<f64, NW>::from_fn(|j, _| uniform(&mut rng, -w_max[j], w_max[j]));
+                e = A_K * e + G * w;
+                z = z.sup(&e.abs());
+            }
+        }
+        z
+    }
+
+    #[test]
+    fn tube_axes_equal_the_dense_loop_bit_for_bit() {
+        let vehicle = Vehicle::hexacopter();
+        let settings = TubeSettings {
+            rollouts: 3,
+            steps: 400,
+            seed: 7,
+        };
+        let draws = TubeDraws::new(&settings);
+        let w_max = SVector::<f64, NW>::from([1.3, 1.3, 1.3, 0.21, 0.21, 0.021]);
+        for (k, mass) in [0.8, 1.0, 1.7, 2.6].into_iter().enumerate() {
+            let mut e = vehicle.nominal_params();
+            e.mass = mass;
+            e.jx *= 1.0 + 0.2 * k as f64;
+            e.cdv = 0.1 * k as f64;
+            let cont = hover_jacobian(&e);
+            let fine = zero_order_hold(&cont, 0.002);
+            let G = zero_order_hold_disturbance(&cont, &disturbance_input(&e), 0.002);
+            let Qa = SMatrix::<f64, NX, NX>::from_diagonal(&SVector::from([
+                100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
+            ]));
+            let Ra =
+                SMatrix::<f64, NU, NU>::from_diagonal(&SVector::from([1.0, 100.0, 100.0, 100.0]));
+            let (K, _) = lqr(&fine.A, &fine.B, &Qa, &Ra).unwrap();
+            assert!(axis_blocks(
+                &(fine.A + fine.B * K),
+                &G,
+                &[&AXIS_X.0, &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0]
+            )
+            .is_some());
+            let ours = monte_carlo_tube(&fine.A, &fine.B, &K, &G, &w_max, &draws);
+            let reference = reference_tube(&fine.A, &fine.B, &K, &G, &w_max, &settings);
+            assert_eq!(
+                ours.map(f64::to_bits),
+                reference.map(f64::to_bits),
+                "mass {mass}"
+            );
+            // a coupled closed loop takes the dense path, with the same draws
+            let mut K2 = K;
+            K2[(1, 0)] += 1e-3;
+            let ours = monte_carlo_tube(&fine.A, &fine.B, &K2, &G, &w_max, &draws);
+            let reference = reference_tube(&fine.A, &fine.B, &K2, &G, &w_max, &settings);
+            assert_eq!(ours.map(f64::to_bits), reference.map(f64::to_bits));
+        }
+    }
 }

@@ -1,9 +1,10 @@
-//! The RTMPC expert: our Riccati IPM against Clarabel on closed-loop QPs (coupled and per-axis),
-//! the tightened sets over the test range, an infeasible start, and closed-loop tracking.
+//! The RTMPC expert: our solvers against Clarabel on closed-loop QPs (the per-axis active set
+//! and the coupled Riccati IPM), the tightened sets over the test range, an infeasible start,
+//! and closed-loop tracking.
 #![allow(non_snake_case)]
 
 use sama_control::oracle::solve_clarabel;
-use sama_control::split::{decouples, sub_qp, SplitIpm, AXIS_X, AXIS_Y, AXIS_YAW, AXIS_Z};
+use sama_control::split::{decouples, sub_qp, SplitQp, AXIS_X, AXIS_Y, AXIS_YAW, AXIS_Z};
 use sama_control::{
     Expert, InputBox, IpmSettings, OcpQp, QpStatus, RiccatiIpm, RtmpcConfig, RtmpcDesign, NU, NX,
 };
@@ -122,14 +123,14 @@ fn per_axis_clarabel_u0(qp: &OcpQp<NX, NU>) -> Option<nalgebra::SVector<f64, NU>
 }
 
 #[test]
-fn riccati_ipm_matches_clarabel_on_closed_loop_qps() {
+fn split_and_coupled_solvers_match_clarabel_on_closed_loop_qps() {
     let wind = Scenario::from_toml(NOMINAL_WIND, "nominal-wind").unwrap();
     let train = Scenario::builtin("train").unwrap();
     let mut qps = closed_loop_qps("heart", &wind, 2500, 4);
     qps.extend(closed_loop_qps("eight", &train, 2500, 4));
     assert!(qps.len() >= 1000, "{} QPs", qps.len());
 
-    let mut split = SplitIpm::new(IpmSettings::default());
+    let mut split = SplitQp::new(IpmSettings::default());
     let mut coupled = RiccatiIpm::<NX, NU>::default();
     let (mut compared, mut worst_split, mut worst_coupled, mut worst_split_vs_coupled) =
         (0, 0.0_f64, 0.0_f64, 0.0_f64);
@@ -159,7 +160,7 @@ fn riccati_ipm_matches_clarabel_on_closed_loop_qps() {
         compared += 1;
     }
     eprintln!(
-        "{compared} decoupled QPs: scaled |u0 - clarabel| split {worst_split:.2e}, coupled {worst_coupled:.2e}; split vs coupled {worst_split_vs_coupled:.2e}; coupled IPM not Solved on {coupled_stalls}"
+        "{compared} decoupled QPs: scaled |u0 - clarabel| split (active set) {worst_split:.2e}, coupled {worst_coupled:.2e}; split vs coupled {worst_split_vs_coupled:.2e}; coupled IPM not Solved on {coupled_stalls}"
     );
     assert!(compared >= 1000, "only {compared} QPs compared");
     assert!(

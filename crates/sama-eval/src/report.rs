@@ -534,7 +534,7 @@ fn markdown(f: &ResultsFile, timing: &Timing, total_s: f64, figs: &[(&str, Strin
     let _ = writeln!(
         s,
         "One episode of heart + wind, every `act` call timed on one thread (5000 actions). Ours: Rust (the RTMPC on \
-         our Riccati interior-point solver, the policies on `sama-policy`); the paper: CVXPY and PyTorch.\n"
+         our per-axis active-set QP solver, the policies on `sama-policy`); the paper: CVXPY and PyTorch.\n"
     );
     let _ = writeln!(
         s,
