@@ -13,9 +13,11 @@
 //! 4. the ancillary law u = ǔ_0* + K (x − x̌_0*) (eq. 2) gives (δf, τ), tilt-compensated and
 //!    mixed to rotor thrusts ([`crate::input`]).
 //!
-//! When no solve succeeds, the step is counted as a solver failure and the ancillary law acts
-//! around the previous plan (propagated at the control step), or around the reference with the
-//! LQR gain K once that plan has run out.
+//! When the QP is infeasible, it is solved again with the initial constraint widened
+//! (x ∈ x̌_0 ⊕ αZ, α = 2, 4, 8, then x̌_0 free in X ⊖ Z) and that plan is flown; the step counts
+//! as a solver failure. When no solve succeeds at all, the ancillary law acts around the
+//! previous plan (propagated at the control step), or around the reference with the LQR gain K
+//! once that plan has run out.
 #![allow(non_snake_case)]
 
 use std::collections::HashMap;
@@ -416,6 +418,8 @@ pub struct RtmpcStats {
     pub solver_failures: usize,
     /// Of those, how many Clarabel then solved.
     pub oracle_rescues: usize,
+    /// Of the infeasible ones, how many the widened initial constraint then solved.
+    pub recoveries: usize,
     /// Steps where the fallback (previous plan or LQR) acted.
     pub fallback_steps: usize,
     /// Designs computed (cache misses).
@@ -433,6 +437,11 @@ type DesignKey = [u64; 6];
 fn design_key(e: &EnvParams) -> DesignKey {
     [e.mass, e.jx, e.jy, e.jz, e.cdv, e.cdw].map(f64::to_bits)
 }
+
+/// The widening factors α of the initial constraint x ∈ x̌_0 ⊕ αZ tried in turn when the QP
+/// is infeasible (the state has left the tube around any feasible plan); the last leaves x̌_0
+/// free in X ⊖ Z.
+const RECOVERY_WIDENING: [f64; 4] = [2.0, 4.0, 8.0, f64::INFINITY];
 
 /// Designs kept at most; the cache is cleared when full (the process rarely revisits values,
 /// region overrides do every time).
@@ -704,22 +713,41 @@ impl Rtmpc {
         self.build_qp(&frame, x, window, e, &design, &input);
         self.stats.solves += 1;
         // An empty box (the state outside X ⊕ Z) comes back as Infeasible before any iteration.
-        let (status, solved) = if decouples(&self.qp, 1e-12) {
-            self.stats.split_solves += 1;
-            let status = self.split.solve(&self.qp);
-            self.stats.iterations += self.split.iterations();
-            (status, (self.split.states(), self.split.inputs()))
+        let (mut by_split, status) = self.solve_qp();
+        let mut recovered = false;
+        if status == QpStatus::Infeasible {
+            // recovery: the initial constraint x ∈ x̌_0 ⊕ αZ with a growing α (the last: x̌_0
+            // anywhere in X ⊖ Z, always feasible); the step still counts as a failure
+            let xf = frame.state(x);
+            for alpha in RECOVERY_WIDENING {
+                for j in 0..NX {
+                    let (lo, hi) = (self.qp.x_lo[j], self.qp.x_hi[j]);
+                    let near = xf[j].clamp(lo, hi);
+                    self.qp.x0_lo[j] = (xf[j] - alpha * design.tube[j]).max(lo).min(near);
+                    self.qp.x0_hi[j] = (xf[j] + alpha * design.tube[j]).min(hi).max(near);
+                }
+                let (split, s) = self.solve_qp();
+                if s == QpStatus::Solved {
+                    (by_split, recovered) = (split, true);
+                    self.stats.recoveries += 1;
+                    break;
+                }
+            }
+        }
+        let solved = if by_split {
+            (self.split.states(), self.split.inputs())
         } else {
-            let status = self.coupled.solve(&self.qp);
-            self.stats.iterations += self.coupled.iterations();
-            (status, (self.coupled.states(), self.coupled.inputs()))
+            (self.coupled.states(), self.coupled.inputs())
         };
         // the new plan's inputs go into the spare buffer (no allocation per step); a failed solve
         // leaves the previous plan in place for the fallback
         let mut plan_u = std::mem::take(&mut self.spare_u);
         plan_u.clear();
         let mut x0 = None;
-        if status == QpStatus::Solved {
+        if status == QpStatus::Solved || recovered {
+            if recovered {
+                self.stats.solver_failures += 1;
+            }
             x0 = Some(solved.0[0]);
             plan_u.extend_from_slice(solved.1);
         } else {
@@ -753,6 +781,20 @@ impl Rtmpc {
                 self.spare_u = plan_u;
                 false
             }
+        }
+    }
+
+    /// Solves `self.qp` per axis when it decouples, else coupled: (whether per axis, status).
+    fn solve_qp(&mut self) -> (bool, QpStatus) {
+        if decouples(&self.qp, 1e-12) {
+            self.stats.split_solves += 1;
+            let status = self.split.solve(&self.qp);
+            self.stats.iterations += self.split.iterations();
+            (true, status)
+        } else {
+            let status = self.coupled.solve(&self.qp);
+            self.stats.iterations += self.coupled.iterations();
+            (false, status)
         }
     }
 

@@ -290,13 +290,26 @@ fn infeasible_start_is_reported_and_the_fallback_acts() {
         "infeasible start handled in {:.1} µs",
         start.elapsed().as_secs_f64() * 1e6
     );
+    // the QP of eq. 3–5 is infeasible; the recovery (x̌_0 free in X ⊖ Z at the last
+    // widening) acted, and the step counts as a failure
     assert_eq!(expert.core().last_status(), Some(QpStatus::Infeasible));
     assert_eq!(expert.stats().solver_failures, 1);
+    assert_eq!(expert.core().stats().recoveries, 1);
+    assert_eq!(expert.core().stats().fallback_steps, 0);
     assert!(f.is_finite());
-    // the same QP: Clarabel agrees
+    // Clarabel agrees that the QP with the tube's initial constraint is infeasible (the last
+    // QP is the widened one; at yaw 0 the heading frame is the world frame)
+    let design = expert.core_mut().design(&e).expect("cached");
+    let mut qp = expert.core().last_qp().clone();
+    for j in 0..NX {
+        qp.x0_lo[j] = (x[j] - design.tube[j]).max(qp.x_lo[j]);
+        qp.x0_hi[j] = (x[j] + design.tube[j]).min(qp.x_hi[j]);
+    }
+    assert!(qp.has_empty_box());
+    assert_eq!(solve_clarabel(&qp).status, QpStatus::Infeasible);
     assert_eq!(
         solve_clarabel(expert.core().last_qp()).status,
-        QpStatus::Infeasible
+        QpStatus::Solved
     );
 }
 
