@@ -6,7 +6,8 @@
 //! DARE keeps the blocks exactly) and boxes, the QP is the sum of four independent QPs. That is
 //! checked on every problem ([`decouples`]), never assumed; when it holds, four small QPs are
 //! solved ([`SplitQp`]): each by the dense active set of [`crate::active_set`], with a Riccati
-//! IPM on the axis as its fallback.
+//! IPM on the axis as its fallback. The design's discretizations and Riccati solutions split
+//! the same way ([`per_axis_design`]).
 #![allow(non_snake_case)]
 
 use nalgebra::{SMatrix, SVector};
@@ -60,7 +61,7 @@ pub struct ModelDesign {
     pub K: SMatrix<f64, NU, NX>,
 }
 
-/// The weights of a design, all diagonal.
+/// The weights of a design (diagonal as the config gives them; [`per_axis_design`] checks).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DesignWeights {
     /// Stage state weight Q.
