@@ -12,9 +12,9 @@
 //!
 //! H, its inverse Cholesky factor J = L⁻ᵀ and the rows of S_i depend only on (A, B, Q, R, P, N),
 //! i.e. on the design, and are kept until those change; a solve computes the gradient g by one
-//! backward (adjoint) pass and runs the active-set iterations from the unconstrained minimum
-//! y = −H⁻¹g. Each iteration adds the most violated constraint and drops those whose multiplier
-//! would turn negative, keeping the QR factors of the active normals in J by Givens rotations
+//! backward (adjoint) pass and runs the active-set iterations from the previous solve's active
+//! set (made dual feasible; cold, from y = −H⁻¹g). Each iteration adds the most violated
+//! constraint and drops those whose multiplier would turn negative, keeping the QR factors of the active normals in J by Givens rotations
 //! (D. Goldfarb, A. Idnani, "A numerically stable dual method for solving strictly convex
 //! quadratic programs", Math. Programming 27, 1983; the update formulas follow QuadProg++).
 //! At hover the active set is small, so a solve costs a few dense passes over a (D+N)² matrix:
@@ -139,6 +139,49 @@ fn hessian<const D: usize>(
     H
 }
 
+/// The Givens rotation that maps (a, b) to (h, 0), in the form QuadProg++ uses: cosine ≥ 0
+/// and the second output written as ν (t₁ + t₁') − t₂ with ν = s / (1 + c).
+#[derive(Debug, Clone, Copy)]
+struct Givens {
+    c: f64,
+    s: f64,
+    xny: f64,
+    /// ±√(a² + b²), the new first entry.
+    h: f64,
+}
+
+impl Givens {
+    /// None when a = b = 0 (nothing to rotate).
+    fn zeroing(a: f64, b: f64) -> Option<Self> {
+        let h = (a * a + b * b).sqrt();
+        if h == 0.0 {
+            return None;
+        }
+        let (c, s) = (a / h, b / h);
+        let (c, s, h) = if c < 0.0 { (-c, -s, -h) } else { (c, s, h) };
+        Some(Givens {
+            c,
+            s,
+            xny: s / (1.0 + c),
+            h,
+        })
+    }
+
+    /// The pair (t₁, t₂) rotated.
+    fn apply(&self, t1: f64, t2: f64) -> (f64, f64) {
+        let a = t1 * self.c + t2 * self.s;
+        (a, self.xny * (t1 + a) - t2)
+    }
+
+    /// Rotates columns `j` and `j + 1` of the column-major n × n matrix `m`.
+    fn apply_to_columns(&self, m: &mut [f64], n: usize, j: usize) {
+        let (left, right) = m.split_at_mut((j + 1) * n);
+        for (a, b) in left[j * n..].iter_mut().zip(&mut right[..n]) {
+            (*a, *b) = self.apply(*a, *b);
+        }
+    }
+}
+
 impl<const D: usize> Default for ActiveSetAxis<D> {
     fn default() -> Self {
         Self::new()
@@ -228,7 +271,7 @@ impl<const D: usize> ActiveSetAxis<D> {
         self.u_lo = qp.u_lo[0];
         self.u_hi = qp.u_hi[0];
         self.gradient(qp);
-        let status = self.iterate();
+        let status = self.iterate(qp);
         if status == QpStatus::Solved {
             self.trajectory(qp);
         }
@@ -377,37 +420,47 @@ impl<const D: usize> ActiveSetAxis<D> {
         }
     }
 
+    /// The bounds of the quantity that constraint `id` limits and how it is written in the
+    /// unit-norm row: (lo, hi, shift, scale) with the quantity = scale · (row · y) + shift
+    /// (an entry of y: shift 0, scale 1; the state x̌_i,k: d_i,k and the row's norm).
+    fn bound(&self, id: usize) -> (f64, f64, f64, f64) {
+        let nv = self.nv;
+        if id < 2 * nv {
+            let j = id / 2;
+            if j < D {
+                (self.x0_lo[j], self.x0_hi[j], 0.0, 1.0)
+            } else {
+                (self.u_lo, self.u_hi, 0.0, 1.0)
+            }
+        } else {
+            let row = (id - 2 * nv) / 2;
+            let (i, k) = (row / D + 1, row % D);
+            (
+                self.x_lo[k],
+                self.x_hi[k],
+                self.d_traj[i][k],
+                self.row_norm[row],
+            )
+        }
+    }
+
     /// The slack of constraint `id` at the current y (negative: violated).
     fn slack_of(&self, id: usize) -> f64 {
         let nv = self.nv;
-        let lower = id % 2 == 0;
-        if id < 2 * nv {
-            let j = id / 2;
-            let (lo, hi) = if j < D {
-                (self.x0_lo[j], self.x0_hi[j])
-            } else {
-                (self.u_lo, self.u_hi)
-            };
-            return if lower {
-                self.y[j] - lo
-            } else {
-                hi - self.y[j]
-            };
-        }
-        let row = (id - 2 * nv) / 2;
-        let (i, k) = (row / D + 1, row % D);
-        let v: f64 = self.rows[row * nv..(row + 1) * nv]
-            .iter()
-            .zip(&self.y)
-            .map(|(a, b)| a * b)
-            .sum();
-        let x = v * self.row_norm[row] + self.d_traj[i][k];
-        let s = if lower {
-            x - self.x_lo[k]
+        let (lo, hi, shift, scale) = self.bound(id);
+        let v = if id < 2 * nv {
+            self.y[id / 2]
         } else {
-            self.x_hi[k] - x
+            let row = (id - 2 * nv) / 2;
+            self.rows[row * nv..(row + 1) * nv]
+                .iter()
+                .zip(&self.y)
+                .map(|(a, b)| a * b)
+                .sum()
         };
-        s / self.row_norm[row]
+        let x = v * scale + shift;
+        let s = if id % 2 == 0 { x - lo } else { hi - x };
+        s / scale
     }
 
     /// All slacks at the current y: the boxes of y directly, the states by simulating the
@@ -430,10 +483,9 @@ impl<const D: usize> ActiveSetAxis<D> {
     }
 
     /// The Goldfarb–Idnani iterations, started from the previous active set.
-    fn iterate(&mut self) -> QpStatus {
+    fn iterate(&mut self, qp: &OcpQp<D, 1>) -> QpStatus {
         let nv = self.nv;
-        let key = self.key.clone().expect("condensed");
-        let c = self.c_term();
+        let B = qp.B.column(0).into_owned();
         self.J.copy_from_slice(&self.J0);
         self.Rf.fill(0.0);
         self.active.clear();
@@ -448,9 +500,7 @@ impl<const D: usize> ActiveSetAxis<D> {
             }
             self.normal(id);
             self.jt_np();
-            let d_all: f64 = self.d.iter().map(|v| v * v).sum();
-            let zn: f64 = self.d[iq..].iter().map(|v| v * v).sum();
-            if zn <= 1e-14 * d_all {
+            if self.free_part(iq).is_none() {
                 continue;
             }
             self.active.push(id);
@@ -480,7 +530,7 @@ impl<const D: usize> ActiveSetAxis<D> {
         let max_iterations = 20 * nv + 100;
         loop {
             // step 1: the most violated constraint
-            self.all_slacks(&key.A, &key.B, &c);
+            self.all_slacks(&qp.A, &B, &qp.c);
             let mut ip = usize::MAX;
             let mut worst = -TOL_FEASIBLE;
             for id in 0..self.constraint_count() {
@@ -536,13 +586,7 @@ impl<const D: usize> ActiveSetAxis<D> {
                     }
                 }
                 // full step: ip met (zᵀn_p = |d₂|²)
-                let d_all: f64 = self.d.iter().map(|v| v * v).sum();
-                let zn: f64 = self.d[iq..].iter().map(|v| v * v).sum();
-                let t2 = if zn > 1e-14 * d_all {
-                    -s_p / zn
-                } else {
-                    f64::INFINITY
-                };
+                let t2 = self.free_part(iq).map_or(f64::INFINITY, |zn| -s_p / zn);
                 let t = t1.min(t2);
                 if t == f64::INFINITY {
                     return QpStatus::Infeasible;
@@ -573,6 +617,14 @@ impl<const D: usize> ActiveSetAxis<D> {
         }
     }
 
+    /// |d₂|² = zᵀn_p, the part of n_p outside the span of the `iq` active normals; None when
+    /// n_p depends on them (to round-off).
+    fn free_part(&self, iq: usize) -> Option<f64> {
+        let d_all: f64 = self.d.iter().map(|v| v * v).sum();
+        let zn: f64 = self.d[iq..].iter().map(|v| v * v).sum();
+        (zn > 1e-14 * d_all).then_some(zn)
+    }
+
     /// d = Jᵀ n_p.
     fn jt_np(&mut self) {
         let nv = self.nv;
@@ -584,26 +636,8 @@ impl<const D: usize> ActiveSetAxis<D> {
 
     /// The right-hand side b of constraint `id` (n_pᵀy ≥ b); infinite for an infinite bound.
     fn rhs(&self, id: usize) -> f64 {
-        let nv = self.nv;
-        let lower = id % 2 == 0;
-        let (lo, hi, shift, scale) = if id < 2 * nv {
-            let j = id / 2;
-            if j < D {
-                (self.x0_lo[j], self.x0_hi[j], 0.0, 1.0)
-            } else {
-                (self.u_lo, self.u_hi, 0.0, 1.0)
-            }
-        } else {
-            let row = (id - 2 * nv) / 2;
-            let (i, k) = (row / D + 1, row % D);
-            (
-                self.x_lo[k],
-                self.x_hi[k],
-                self.d_traj[i][k],
-                self.row_norm[row],
-            )
-        };
-        if lower {
+        let (lo, hi, shift, scale) = self.bound(id);
+        if id % 2 == 0 {
             (lo - shift) / scale
         } else {
             -(hi - shift) / scale
@@ -644,41 +678,18 @@ impl<const D: usize> ActiveSetAxis<D> {
         self.u[iq] = 0.0;
     }
 
-    /// The affine term c of the current problem (from the affine trajectory: d_1 = c).
-    fn c_term(&self) -> SVector<f64, D> {
-        self.d_traj[1]
-    }
-
     /// Appends the constraint whose d = Jᵀn_p is in `d`: rotates d₂ into its first entry
     /// (and J's columns alike) and stores d₁ as R's new column. False if n_p depends on the
     /// active normals.
     fn add_constraint(&mut self, iq: &mut usize, r_norm: &mut f64) -> bool {
         let nv = self.nv;
         for j in (*iq + 1..nv).rev() {
-            let (mut cc, mut ss) = (self.d[j - 1], self.d[j]);
-            let h = (cc * cc + ss * ss).sqrt();
-            if h == 0.0 {
+            let Some(rot) = Givens::zeroing(self.d[j - 1], self.d[j]) else {
                 continue;
-            }
+            };
+            self.d[j - 1] = rot.h;
             self.d[j] = 0.0;
-            ss /= h;
-            cc /= h;
-            if cc < 0.0 {
-                cc = -cc;
-                ss = -ss;
-                self.d[j - 1] = -h;
-            } else {
-                self.d[j - 1] = h;
-            }
-            let xny = ss / (1.0 + cc);
-            let (left, right) = self.J.split_at_mut(j * nv);
-            let a = &mut left[(j - 1) * nv..];
-            let b = &mut right[..nv];
-            for k in 0..nv {
-                let (t1, t2) = (a[k], b[k]);
-                a[k] = t1 * cc + t2 * ss;
-                b[k] = xny * (t1 + a[k]) - t2;
-            }
+            rot.apply_to_columns(&mut self.J, nv, j - 1);
         }
         *iq += 1;
         let col = *iq - 1;
@@ -712,36 +723,17 @@ impl<const D: usize> ActiveSetAxis<D> {
         }
         *iq -= 1;
         for j in l..*iq {
-            let (mut cc, mut ss) = (self.Rf[j * nv + j], self.Rf[j * nv + j + 1]);
-            let h = (cc * cc + ss * ss).sqrt();
-            if h == 0.0 {
+            let Some(rot) = Givens::zeroing(self.Rf[j * nv + j], self.Rf[j * nv + j + 1]) else {
                 continue;
-            }
-            cc /= h;
-            ss /= h;
+            };
+            self.Rf[j * nv + j] = rot.h;
             self.Rf[j * nv + j + 1] = 0.0;
-            if cc < 0.0 {
-                self.Rf[j * nv + j] = -h;
-                cc = -cc;
-                ss = -ss;
-            } else {
-                self.Rf[j * nv + j] = h;
-            }
-            let xny = ss / (1.0 + cc);
             for k in j + 1..*iq {
-                let (t1, t2) = (self.Rf[k * nv + j], self.Rf[k * nv + j + 1]);
-                let a = t1 * cc + t2 * ss;
+                let (a, b) = rot.apply(self.Rf[k * nv + j], self.Rf[k * nv + j + 1]);
                 self.Rf[k * nv + j] = a;
-                self.Rf[k * nv + j + 1] = xny * (t1 + a) - t2;
+                self.Rf[k * nv + j + 1] = b;
             }
-            let (left, right) = self.J.split_at_mut((j + 1) * nv);
-            let a = &mut left[j * nv..];
-            let b = &mut right[..nv];
-            for k in 0..nv {
-                let (t1, t2) = (a[k], b[k]);
-                a[k] = t1 * cc + t2 * ss;
-                b[k] = xny * (a[k] + t1) - t2;
-            }
+            rot.apply_to_columns(&mut self.J, nv, j);
         }
     }
 

@@ -27,13 +27,13 @@ pub const AXIS_Z: ([usize; 2], usize) = ([2, 5], 0);
 /// States of the yaw axis (ψ, ω_z) and its input τ_z.
 pub const AXIS_YAW: ([usize; 2], usize) = ([8, 11], 3);
 
-/// The axis of each state and of each input.
-fn state_axis() -> [usize; NX] {
+/// The states of the four axes, in the order x, y, z, yaw (the index of an axis elsewhere).
+pub(crate) const AXES: [&[usize]; 4] = [&AXIS_X.0, &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0];
+
+/// The axis of each state.
+pub(crate) fn state_axis() -> [usize; NX] {
     let mut a = [0; NX];
-    for (k, idx) in [&AXIS_X.0[..], &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0]
-        .iter()
-        .enumerate()
-    {
+    for (k, idx) in AXES.iter().enumerate() {
         for &i in idx.iter() {
             a[i] = k;
         }

@@ -18,7 +18,7 @@ use nalgebra::{SMatrix, SVector};
 use sama_sim::process::{seeded_rng, unit_uniform};
 
 use crate::linearize::{NU, NW, NX};
-use crate::split::{AXIS_X, AXIS_Y, AXIS_YAW, AXIS_Z};
+use crate::split::{state_axis, AXES};
 
 /// Settings of the Monte-Carlo tube.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,12 +79,11 @@ pub fn monte_carlo_tube(
     let lo = -w_max;
     let span = w_max - lo;
     let mut z = SVector::<f64, NX>::zeros();
-    let axes: [&[usize]; 4] = [&AXIS_X.0, &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0];
-    let Some(blocks) = axis_blocks(&A_K, G, &axes) else {
+    let Some(blocks) = axis_blocks(&A_K, G) else {
         dense_tube(&A_K, G, &lo, &span, draws, &mut z);
         return z;
     };
-    for (states, block) in axes.iter().zip(&blocks) {
+    for (states, block) in AXES.iter().zip(&blocks) {
         let za = axis_tube(block, &lo, &span, draws);
         for (r, &i) in states.iter().enumerate() {
             z[i] = za[r];
@@ -105,19 +104,10 @@ struct AxisBlock {
     dims: (usize, usize),
 }
 
-/// The blocks of A_K and G on `axes`, or None if any entry couples two axes or an axis takes
-/// more than two entries of w.
-fn axis_blocks(
-    A_K: &SMatrix<f64, NX, NX>,
-    G: &SMatrix<f64, NX, NW>,
-    axes: &[&[usize]; 4],
-) -> Option<[AxisBlock; 4]> {
-    let mut axis_of = [usize::MAX; NX];
-    for (k, states) in axes.iter().enumerate() {
-        for &i in states.iter() {
-            axis_of[i] = k;
-        }
-    }
+/// The blocks of A_K and G on the four axes, or None if any entry couples two axes or an axis
+/// takes more than two entries of w.
+fn axis_blocks(A_K: &SMatrix<f64, NX, NX>, G: &SMatrix<f64, NX, NW>) -> Option<[AxisBlock; 4]> {
+    let axis_of = state_axis();
     let mut w_axis = [usize::MAX; NW];
     for i in 0..NX {
         for j in 0..NX {
@@ -140,7 +130,7 @@ fn axis_blocks(
         w: [0; 2],
         dims: (0, 0),
     }; 4];
-    for (k, states) in axes.iter().enumerate() {
+    for (k, states) in AXES.iter().enumerate() {
         let ws: Vec<usize> = (0..NW).filter(|&j| w_axis[j] == k).collect();
         if ws.len() > 2 || states.len() > 4 {
             return None;
@@ -316,12 +306,7 @@ mod tests {
             let Ra =
                 SMatrix::<f64, NU, NU>::from_diagonal(&SVector::from([1.0, 100.0, 100.0, 100.0]));
             let (K, _) = lqr(&fine.A, &fine.B, &Qa, &Ra).unwrap();
-            assert!(axis_blocks(
-                &(fine.A + fine.B * K),
-                &G,
-                &[&AXIS_X.0, &AXIS_Y.0, &AXIS_Z.0, &AXIS_YAW.0]
-            )
-            .is_some());
+            assert!(axis_blocks(&(fine.A + fine.B * K), &G).is_some());
             let ours = monte_carlo_tube(&fine.A, &fine.B, &K, &G, &w_max, &draws);
             let reference = reference_tube(&fine.A, &fine.B, &K, &G, &w_max, &settings);
             assert_eq!(
