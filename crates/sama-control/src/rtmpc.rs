@@ -4,8 +4,10 @@
 //!
 //! One 500 Hz step (re-solving every step by default):
 //! 1. the design for e is taken from the cache or computed ([`RtmpcDesign::new`]);
-//! 2. the QP of eq. 3–5 is built: stage references from the window with the tilt that the
-//!    reference's acceleration, drag and the known external force need, x̌_0 ∈ [x − z, x + z]
+//! 2. the QP of eq. 3–5 is built: the affine term from the known external force and torque
+//!    plus the hover model's tilt residual at the current tilt ([`crate::input::tilt_residual`]),
+//!    stage references from the window with the tilt that the reference's acceleration, drag and
+//!    that force need, x̌_0 ∈ [x − z, x + z]
 //!    ∩ (X ⊖ Z), x̌_i ∈ X ⊖ Z, ǔ_i ∈ U ⊖ KZ;
 //! 3. it is solved per axis when it decouples (the dense active set of
 //!    [`crate::active_set`], the Riccati IPM on the axis where that does not finish), else by
@@ -24,7 +26,7 @@ use std::collections::HashMap;
 use std::rc::Rc;
 use std::time::Instant;
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
 use sama_sim::{
@@ -34,7 +36,7 @@ use sama_sim::{
 
 use crate::dare::DareError;
 use crate::discretize::DiscreteModel;
-use crate::input::{rotor_thrusts, state_error, wrap_angle};
+use crate::input::{rotor_thrusts, state_error, tilt_residual, wrap_angle};
 use crate::linearize::{disturbance_input, hover_jacobian, NU, NW, NX};
 use crate::lqr::LqrWeights;
 use crate::oracle::solve_clarabel;
@@ -94,7 +96,7 @@ impl Default for RtmpcConfig {
             tube_steps: 1000,
             tube_seed: 0,
             torque_share: [0.3, 0.3, 0.1],
-            tightening_cap: 0.5,
+            tightening_cap: 0.3,
             resolve_every: 1,
         }
     }
@@ -458,6 +460,8 @@ struct Plan {
     design: Rc<RtmpcDesign>,
     input: InputBox,
     frame: YawFrame,
+    /// The tilt residual's force m·r (heading frame) held over the plan [N].
+    tilt_force: Vector3<f64>,
 }
 
 /// The tube x̌₀* ⊕ Z around a fresh plan and its ancillary law: what tube-guided data
@@ -678,7 +682,7 @@ impl Rtmpc {
             if k < p.u.len() {
                 let u_hold = p.u[k];
                 let d = &p.design;
-                let c = d.fine_G * p.frame.w_ext(e);
+                let c = d.fine_G * with_force(p.frame.w_ext(e), &p.tilt_force);
                 p.x_nom = d.fine.A * p.x_nom + d.fine.B * u_hold + c;
                 p.age += 1;
                 let k_now = (p.age as f64 * DT_S / self.cfg.dt_plan_s).floor() as usize;
@@ -710,7 +714,8 @@ impl Rtmpc {
     ) -> bool {
         let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
         let frame = YawFrame::new(x[8]);
-        self.build_qp(&frame, x, window, e, &design, &input);
+        let tilt_force = e.mass * tilt_residual(&frame.state(x), e.mass, input.u_eq[0]);
+        self.build_qp(&frame, x, window, e, &design, &input, &tilt_force);
         self.stats.solves += 1;
         // An empty box (the state outside X ⊕ Z) comes back as Infeasible before any iteration.
         let (mut by_split, status) = self.solve_qp();
@@ -774,6 +779,7 @@ impl Rtmpc {
                     design,
                     input,
                     frame,
+                    tilt_force,
                 });
                 true
             }
@@ -807,10 +813,12 @@ impl Rtmpc {
         e: &EnvParams,
         d: &RtmpcDesign,
         input: &InputBox,
+        tilt_force: &Vector3<f64>,
     ) {
         let n = self.cfg.horizon;
         let qp = &mut self.qp;
-        let w_ext = frame.w_ext(e);
+        // the known external force and torque, and the hover model's shortfall at this tilt
+        let w_ext = with_force(frame.w_ext(e), tilt_force);
         qp.A = d.plan.A;
         qp.B = d.plan.B;
         qp.c = d.plan_G * w_ext;
@@ -854,6 +862,14 @@ impl Rtmpc {
         qp.u_lo = input.lo_tight;
         qp.u_hi = input.hi_tight;
     }
+}
+
+/// w with `force` added to its force entries.
+fn with_force(mut w: SVector<f64, NW>, force: &Vector3<f64>) -> SVector<f64, NW> {
+    for i in 0..3 {
+        w[i] += force[i];
+    }
+    w
 }
 
 fn clamp(u: &SVector<f64, NU>, lo: &SVector<f64, NU>, hi: &SVector<f64, NU>) -> SVector<f64, NU> {

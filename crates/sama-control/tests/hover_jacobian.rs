@@ -83,3 +83,30 @@ proptest! {
         check(&e, [px, py, pz])?;
     }
 }
+
+proptest! {
+    /// At any tilt (inside the compensation's clip and beyond it) and collective δf, the plant's
+    /// acceleration with the tilt-compensated thrust (m g + δf)/s of `input::rotor_thrusts`
+    /// equals the hover model's (g θ, −g φ, δf/m) plus `tilt_residual`: the correction the RTMPC
+    /// adds to its affine term.
+    #[test]
+    fn tilt_residual_closes_the_gap_to_the_plant(
+        phi in -1.2f64..1.2, theta in -1.2f64..1.2, df in -5.0f64..15.0,
+        u in proptest::array::uniform13(0.0f64..1.0),
+    ) {
+        let r = Vehicle::hexacopter().test_ranges().as_array();
+        let mut e = EnvParams::from_array(std::array::from_fn(|i| r[i][0] + u[i] * (r[i][1] - r[i][0])));
+        e.fext_x = 0.0; e.fext_y = 0.0; e.fext_z = 0.0;
+        let mut x = State::zeros();
+        x[6] = phi;
+        x[7] = theta;
+        let s = (phi.cos() * theta.cos()).max(sama_control::input::MIN_TILT_COSINE);
+        let a = state_derivative(&x, (e.mass * GRAVITY + df) / s, &Vector3::zeros(), &e);
+        let res = sama_control::input::tilt_residual(&x, e.mass, df);
+        let model = [GRAVITY * theta, -GRAVITY * phi, df / e.mass];
+        for i in 0..3 {
+            let plant = a[3 + i];
+            prop_assert!((model[i] + res[i] - plant).abs() < 1e-12, "axis {i}: {} vs {}", model[i] + res[i], plant);
+        }
+    }
+}
