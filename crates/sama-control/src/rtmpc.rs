@@ -42,7 +42,7 @@ use crate::lqr::LqrWeights;
 use crate::oracle::solve_clarabel;
 use crate::qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
 use crate::split::{decouples, full_design, per_axis_design, DesignWeights, ModelDesign, SplitQp};
-use crate::tube::{monte_carlo_tube, TubeDraws, TubeSettings};
+use crate::tube::{monte_carlo_tube_cached, TubeCache, TubeDraws, TubeSettings};
 
 /// Everything of the expert that is configuration (docs/expert.md gives the reasons for each
 /// default). Loaded from TOML with [`RtmpcConfig::from_toml`]; `configs/expert.toml` holds the
@@ -246,6 +246,19 @@ impl RtmpcDesign {
         cfg: &RtmpcConfig,
         draws: &TubeDraws,
     ) -> Result<Self, DesignError> {
+        Self::with_tube_cache(vehicle, e, cfg, draws, &mut TubeCache::default())
+    }
+
+    /// [`RtmpcDesign::with_draws`] with the tube of every axis whose closed loop did not change
+    /// taken from `cache` (the same bits; [`crate::tube::monte_carlo_tube_cached`]). `cache` must
+    /// have been filled with the same `draws`.
+    pub fn with_tube_cache(
+        vehicle: &Vehicle,
+        e: &EnvParams,
+        cfg: &RtmpcConfig,
+        draws: &TubeDraws,
+        cache: &mut TubeCache,
+    ) -> Result<Self, DesignError> {
         debug_assert_eq!(draws.settings(), &cfg.tube_settings());
         let cont = hover_jacobian(e);
         let G = disturbance_input(e);
@@ -277,7 +290,7 @@ impl RtmpcDesign {
             half(tr.text_y),
             half(tr.text_z),
         ]);
-        let tube = monte_carlo_tube(&fine.A, &fine.B, &K, &fine_G, &w_max, draws);
+        let tube = monte_carlo_tube_cached(&fine.A, &fine.B, &K, &fine_G, &w_max, draws, cache);
         let (lo, hi) = vehicle.state_bounds().as_box();
         let x_lo = SVector::<f64, NX>::from(lo) + tube;
         let x_hi = SVector::<f64, NX>::from(hi) - tube;
@@ -565,6 +578,8 @@ pub struct Rtmpc {
     cache: HashMap<DesignKey, Rc<RtmpcDesign>>,
     /// The tube's random numbers, drawn once for all designs.
     draws: TubeDraws,
+    /// Per-axis tubes of earlier designs (a change of J_x re-rolls the y–roll axis only).
+    tube_cache: TubeCache,
     split: SplitQp,
     coupled: RiccatiIpm<NX, NU>,
     qp: OcpQp<NX, NU>,
@@ -584,6 +599,7 @@ impl Rtmpc {
             cfg: cfg.clone(),
             cache: HashMap::new(),
             draws: TubeDraws::new(&cfg.tube_settings()),
+            tube_cache: TubeCache::default(),
             split: SplitQp::new(settings),
             coupled: RiccatiIpm::new(settings),
             qp: OcpQp::zeros(n),
@@ -639,11 +655,12 @@ impl Rtmpc {
             return Ok(d.clone());
         }
         let t0 = Instant::now();
-        let d = Rc::new(RtmpcDesign::with_draws(
+        let d = Rc::new(RtmpcDesign::with_tube_cache(
             &self.vehicle,
             e,
             &self.cfg,
             &self.draws,
+            &mut self.tube_cache,
         )?);
         self.stats.designs += 1;
         self.stats.design_time_s += t0.elapsed().as_secs_f64();

@@ -75,6 +75,23 @@ pub fn monte_carlo_tube(
     w_max: &SVector<f64, NW>,
     draws: &TubeDraws,
 ) -> SVector<f64, NX> {
+    monte_carlo_tube_cached(A, B, K, G, w_max, draws, &mut TubeCache::default())
+}
+
+/// [`monte_carlo_tube`], taking the half-widths of an axis from `cache` when its closed-loop
+/// block, disturbance block and W are bit for bit those of an axis computed before (the axis's
+/// rollouts are a function of exactly these and the draws, so the result is the same bits).
+/// A re-design after a change of J_x then rolls out the y–roll axis alone: the other axes'
+/// blocks do not contain J_x.
+pub fn monte_carlo_tube_cached(
+    A: &SMatrix<f64, NX, NX>,
+    B: &SMatrix<f64, NX, NU>,
+    K: &SMatrix<f64, NU, NX>,
+    G: &SMatrix<f64, NX, NW>,
+    w_max: &SVector<f64, NW>,
+    draws: &TubeDraws,
+    cache: &mut TubeCache,
+) -> SVector<f64, NX> {
     let A_K = A + B * K;
     let lo = -w_max;
     let span = w_max - lo;
@@ -84,12 +101,49 @@ pub fn monte_carlo_tube(
         return z;
     };
     for (states, block) in AXES.iter().zip(&blocks) {
-        let za = axis_tube(block, &lo, &span, draws);
+        let key = block.key(&lo, &span);
+        let za = match cache.axes.get(&key) {
+            Some(za) => {
+                cache.hits += 1;
+                *za
+            }
+            None => {
+                let za = axis_tube(block, &lo, &span, draws);
+                if cache.axes.len() >= TUBE_CACHE_SIZE {
+                    cache.axes.clear();
+                }
+                cache.axes.insert(key, za);
+                za
+            }
+        };
         for (r, &i) in states.iter().enumerate() {
             z[i] = za[r];
         }
     }
     z
+}
+
+/// Axes kept by a [`TubeCache`] before it starts over.
+const TUBE_CACHE_SIZE: usize = 256;
+
+/// The bits of an axis's closed-loop block, disturbance block, entries of w, their bounds and
+/// the axis's dimensions.
+type AxisKey = [u64; 31];
+
+/// Half-widths of single axes' tubes, by the exact bits of what they were computed from
+/// ([`monte_carlo_tube_cached`]). Valid for one set of [`TubeDraws`]: an [`crate::Rtmpc`]
+/// keeps one next to its draws.
+#[derive(Debug, Clone, Default)]
+pub struct TubeCache {
+    axes: std::collections::HashMap<AxisKey, [f64; 4]>,
+    hits: usize,
+}
+
+impl TubeCache {
+    /// How many axes were taken from the cache.
+    pub fn hits(&self) -> usize {
+        self.hits
+    }
 }
 
 /// The closed loop of one axis, padded to 4 states and 2 disturbance entries with zeros
@@ -102,6 +156,28 @@ struct AxisBlock {
     w: [usize; 2],
     /// The axis's states and entries of w (at most 4 and 2).
     dims: (usize, usize),
+}
+
+impl AxisBlock {
+    /// What the axis's rollouts depend on besides the draws, as bits.
+    fn key(&self, lo: &SVector<f64, NW>, span: &SVector<f64, NW>) -> AxisKey {
+        let mut k = [0u64; 31];
+        let rows = self.a.iter().zip(&self.g);
+        for (r, (a, g)) in rows.enumerate() {
+            for c in 0..4 {
+                k[4 * r + c] = a[c].to_bits();
+            }
+            k[16 + 2 * r] = g[0].to_bits();
+            k[17 + 2 * r] = g[1].to_bits();
+        }
+        for c in 0..2 {
+            k[24 + c] = self.w[c] as u64;
+            k[26 + c] = lo[self.w[c]].to_bits();
+            k[28 + c] = span[self.w[c]].to_bits();
+        }
+        k[30] = (self.dims.0 as u64) << 8 | self.dims.1 as u64;
+        k
+    }
 }
 
 /// The blocks of A_K and G on the four axes, or None if any entry couples two axes or an axis
@@ -280,6 +356,29 @@ mod tests {
             }
         }
         z
+    }
+
+    #[test]
+    fn cached_axes_are_the_fresh_bits_and_only_changed_axes_roll_out() {
+        use crate::{RtmpcConfig, RtmpcDesign};
+        let vehicle = Vehicle::hexacopter();
+        let cfg = RtmpcConfig::default();
+        let draws = TubeDraws::new(&cfg.tube_settings());
+        let mut cache = TubeCache::default();
+        let e0 = vehicle.nominal_params();
+        let mut e1 = e0;
+        e1.jx *= 1.3; // enters the y–roll axis only
+        let mut e2 = e1;
+        e2.mass *= 0.8; // enters x, y and z, not yaw
+        let expected_hits = [(e0, 0), (e1, 3), (e2, 4), (e0, 8)];
+        for (e, hits) in expected_hits {
+            let cached = RtmpcDesign::with_tube_cache(&vehicle, &e, &cfg, &draws, &mut cache)
+                .expect("design");
+            assert_eq!(cache.hits(), hits);
+            let fresh = RtmpcDesign::with_draws(&vehicle, &e, &cfg, &draws).expect("design");
+            assert_eq!(cached.tube.map(f64::to_bits), fresh.tube.map(f64::to_bits));
+            assert_eq!(cached, fresh);
+        }
     }
 
     #[test]
