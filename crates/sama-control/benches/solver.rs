@@ -6,7 +6,7 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use sama_control::oracle::solve_clarabel;
 use sama_control::split::SplitQp;
-use sama_control::tube::TubeDraws;
+use sama_control::tube::{TubeCache, TubeDraws};
 use sama_control::{
     DisturbanceUkf, Expert, IpmSettings, OcpQp, RiccatiIpm, RtmpcConfig, RtmpcDesign, UkfNoise, NU,
     NX,
@@ -73,7 +73,16 @@ fn design(c: &mut Criterion) {
     let draws = TubeDraws::new(&cfg.tube_settings());
     let e = vehicle.nominal_params();
     c.bench_function("redesign", |b| {
-        b.iter(|| RtmpcDesign::with_draws(&vehicle, black_box(&e), &cfg, &draws))
+        // a whole re-design: an empty tube cache each time
+        b.iter(|| {
+            RtmpcDesign::with_draws(
+                &vehicle,
+                black_box(&e),
+                &cfg,
+                &draws,
+                &mut TubeCache::default(),
+            )
+        })
     });
 }
 

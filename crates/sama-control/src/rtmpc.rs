@@ -42,7 +42,7 @@ use crate::lqr::LqrWeights;
 use crate::oracle::solve_clarabel;
 use crate::qp::{IpmSettings, OcpQp, QpStatus, RiccatiIpm};
 use crate::split::{decouples, full_design, per_axis_design, DesignWeights, ModelDesign, SplitQp};
-use crate::tube::{monte_carlo_tube_cached, TubeCache, TubeDraws, TubeSettings};
+use crate::tube::{monte_carlo_tube, TubeCache, TubeDraws, TubeSettings};
 
 /// Everything of the expert that is configuration (docs/expert.md gives the reasons for each
 /// default). Loaded from TOML with [`RtmpcConfig::from_toml`]; `configs/expert.toml` holds the
@@ -235,24 +235,16 @@ pub struct RtmpcDesign {
 impl RtmpcDesign {
     /// The design for `e` on `vehicle` (its state bounds and training ranges).
     pub fn new(vehicle: &Vehicle, e: &EnvParams, cfg: &RtmpcConfig) -> Result<Self, DesignError> {
-        Self::with_draws(vehicle, e, cfg, &TubeDraws::new(&cfg.tube_settings()))
+        let draws = TubeDraws::new(&cfg.tube_settings());
+        Self::with_draws(vehicle, e, cfg, &draws, &mut TubeCache::default())
     }
 
     /// [`RtmpcDesign::new`] with the tube's random numbers drawn beforehand (they do not
-    /// depend on e; an [`Rtmpc`] draws them once). `draws` must be of `cfg.tube_settings()`.
+    /// depend on e; an [`Rtmpc`] draws them once), and the tube of every axis whose closed loop
+    /// did not change taken from `cache` (the same bits; [`crate::tube::monte_carlo_tube`]).
+    /// `draws` must be of `cfg.tube_settings()`, and `cache` filled with the same `draws` or
+    /// empty.
     pub fn with_draws(
-        vehicle: &Vehicle,
-        e: &EnvParams,
-        cfg: &RtmpcConfig,
-        draws: &TubeDraws,
-    ) -> Result<Self, DesignError> {
-        Self::with_tube_cache(vehicle, e, cfg, draws, &mut TubeCache::default())
-    }
-
-    /// [`RtmpcDesign::with_draws`] with the tube of every axis whose closed loop did not change
-    /// taken from `cache` (the same bits; [`crate::tube::monte_carlo_tube_cached`]). `cache` must
-    /// have been filled with the same `draws`.
-    pub fn with_tube_cache(
         vehicle: &Vehicle,
         e: &EnvParams,
         cfg: &RtmpcConfig,
@@ -290,7 +282,7 @@ impl RtmpcDesign {
             half(tr.text_y),
             half(tr.text_z),
         ]);
-        let tube = monte_carlo_tube_cached(&fine.A, &fine.B, &K, &fine_G, &w_max, draws, cache);
+        let tube = monte_carlo_tube(&fine.A, &fine.B, &K, &fine_G, &w_max, draws, cache);
         let (lo, hi) = vehicle.state_bounds().as_box();
         let x_lo = SVector::<f64, NX>::from(lo) + tube;
         let x_hi = SVector::<f64, NX>::from(hi) - tube;
@@ -655,7 +647,7 @@ impl Rtmpc {
             return Ok(d.clone());
         }
         let t0 = Instant::now();
-        let d = Rc::new(RtmpcDesign::with_tube_cache(
+        let d = Rc::new(RtmpcDesign::with_draws(
             &self.vehicle,
             e,
             &self.cfg,

@@ -67,23 +67,13 @@ impl TubeDraws {
 /// hover model's K always is — each axis is rolled out on its own with 4 × 4 blocks: the same
 /// products in the same order without the exact zeros, so the same bits as the dense loop
 /// (`tube_axes_equal_the_dense_loop_bit_for_bit`), about four times faster.
+///
+/// An axis's half-widths come from `cache` when its closed-loop block, disturbance block and W
+/// are bit for bit those of an axis computed before (the axis's rollouts are a function of
+/// exactly these and the draws, so the result is the same bits): a re-design after a change of
+/// J_x then rolls out the y–roll axis alone, the other axes' blocks do not contain J_x. Pass
+/// `&mut TubeCache::default()` for a tube computed from scratch.
 pub fn monte_carlo_tube(
-    A: &SMatrix<f64, NX, NX>,
-    B: &SMatrix<f64, NX, NU>,
-    K: &SMatrix<f64, NU, NX>,
-    G: &SMatrix<f64, NX, NW>,
-    w_max: &SVector<f64, NW>,
-    draws: &TubeDraws,
-) -> SVector<f64, NX> {
-    monte_carlo_tube_cached(A, B, K, G, w_max, draws, &mut TubeCache::default())
-}
-
-/// [`monte_carlo_tube`], taking the half-widths of an axis from `cache` when its closed-loop
-/// block, disturbance block and W are bit for bit those of an axis computed before (the axis's
-/// rollouts are a function of exactly these and the draws, so the result is the same bits).
-/// A re-design after a change of J_x then rolls out the y–roll axis alone: the other axes'
-/// blocks do not contain J_x.
-pub fn monte_carlo_tube_cached(
     A: &SMatrix<f64, NX, NX>,
     B: &SMatrix<f64, NX, NU>,
     K: &SMatrix<f64, NU, NX>,
@@ -131,7 +121,7 @@ const TUBE_CACHE_SIZE: usize = 256;
 type AxisKey = [u64; 31];
 
 /// Half-widths of single axes' tubes, by the exact bits of what they were computed from
-/// ([`monte_carlo_tube_cached`]). Valid for one set of [`TubeDraws`]: an [`crate::Rtmpc`]
+/// ([`monte_carlo_tube`]). Valid for one set of [`TubeDraws`]: an [`crate::Rtmpc`]
 /// keeps one next to its draws.
 #[derive(Debug, Clone, Default)]
 pub struct TubeCache {
@@ -372,10 +362,12 @@ mod tests {
         e2.mass *= 0.8; // enters x, y and z, not yaw
         let expected_hits = [(e0, 0), (e1, 3), (e2, 4), (e0, 8)];
         for (e, hits) in expected_hits {
-            let cached = RtmpcDesign::with_tube_cache(&vehicle, &e, &cfg, &draws, &mut cache)
-                .expect("design");
+            let cached =
+                RtmpcDesign::with_draws(&vehicle, &e, &cfg, &draws, &mut cache).expect("design");
             assert_eq!(cache.hits(), hits);
-            let fresh = RtmpcDesign::with_draws(&vehicle, &e, &cfg, &draws).expect("design");
+            let fresh =
+                RtmpcDesign::with_draws(&vehicle, &e, &cfg, &draws, &mut TubeCache::default())
+                    .expect("design");
             assert_eq!(cached.tube.map(f64::to_bits), fresh.tube.map(f64::to_bits));
             assert_eq!(cached, fresh);
         }
@@ -383,6 +375,7 @@ mod tests {
 
     #[test]
     fn tube_axes_equal_the_dense_loop_bit_for_bit() {
+        let fresh = TubeCache::default;
         let vehicle = Vehicle::hexacopter();
         let settings = TubeSettings {
             rollouts: 3,
@@ -406,7 +399,7 @@ mod tests {
                 SMatrix::<f64, NU, NU>::from_diagonal(&SVector::from([1.0, 100.0, 100.0, 100.0]));
             let (K, _) = lqr(&fine.A, &fine.B, &Qa, &Ra).unwrap();
             assert!(axis_blocks(&(fine.A + fine.B * K), &G).is_some());
-            let ours = monte_carlo_tube(&fine.A, &fine.B, &K, &G, &w_max, &draws);
+            let ours = monte_carlo_tube(&fine.A, &fine.B, &K, &G, &w_max, &draws, &mut fresh());
             let reference = reference_tube(&fine.A, &fine.B, &K, &G, &w_max, &settings);
             assert_eq!(
                 ours.map(f64::to_bits),
@@ -416,7 +409,7 @@ mod tests {
             // a coupled closed loop takes the dense path, with the same draws
             let mut K2 = K;
             K2[(1, 0)] += 1e-3;
-            let ours = monte_carlo_tube(&fine.A, &fine.B, &K2, &G, &w_max, &draws);
+            let ours = monte_carlo_tube(&fine.A, &fine.B, &K2, &G, &w_max, &draws, &mut fresh());
             let reference = reference_tube(&fine.A, &fine.B, &K2, &G, &w_max, &settings);
             assert_eq!(ours.map(f64::to_bits), reference.map(f64::to_bits));
         }
