@@ -22,7 +22,7 @@ use crate::output::{atomic_write, rows, rows_dyn};
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// Controller: lqr, expert, rtmpc-do, sama-true-z, sa (the last two with --run).
+    /// Controller: lqr, expert, rtmpc-do, sama-true-z, sa, sama (the last three with --run).
     #[arg(long, default_value = "lqr")]
     controller: String,
     /// Trajectory: heart, eight, or a CSV file t,px,py,pz[,vx,vy,vz].
