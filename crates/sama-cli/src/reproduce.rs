@@ -1,6 +1,7 @@
 //! `sama reproduce`: the paper's tables and figures, with a report.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -10,9 +11,42 @@ use serde_json::json;
 use sama_eval::experiments::ReproduceProgress;
 use sama_eval::{write_report, ReproduceConfig, ReproduceDir, Step};
 
-/// A line on stderr when a step starts and when it ends.
+/// A line on stderr when a step starts and when it ends; the end line says how long the rest
+/// should take at the pace of this machine (the cost model's estimates scaled by how long the
+/// steps finished so far took against theirs: the same machine can run at half its usual speed).
 struct Lines {
     start: Instant,
+    /// Per step: its expected time, and its share of the expected total wall time (training
+    /// runs share the cores) [s].
+    expected: Vec<(f64, f64)>,
+    pace: Mutex<Pace>,
+}
+
+#[derive(Default)]
+struct Pace {
+    /// Expected wall time of the steps not yet finished [s].
+    left_s: f64,
+    /// Wall time and expected time of the steps run in this session [s].
+    ran_s: f64,
+    ran_expected_s: f64,
+}
+
+impl Lines {
+    fn new(cfg: &ReproduceConfig) -> Self {
+        let expected: Vec<(f64, f64)> = cfg
+            .steps()
+            .iter()
+            .map(|s| (cfg.expected_s(s), cfg.expected_share_s(s)))
+            .collect();
+        Lines {
+            start: Instant::now(),
+            pace: Mutex::new(Pace {
+                left_s: expected.iter().map(|(_, share)| share).sum(),
+                ..Pace::default()
+            }),
+            expected,
+        }
+    }
 }
 
 impl ReproduceProgress for Lines {
@@ -26,8 +60,24 @@ impl ReproduceProgress for Lines {
     }
 
     fn finished(&self, k: usize, n: usize, step: &Step, wall_s: f64, fresh: bool) {
+        let left = {
+            let (expected, share) = self.expected.get(k).copied().unwrap_or_default();
+            let mut p = self.pace.lock().unwrap_or_else(|e| e.into_inner());
+            p.left_s = (p.left_s - share).max(0.0);
+            if fresh {
+                p.ran_s += wall_s;
+                p.ran_expected_s += expected;
+            }
+            (fresh && p.ran_expected_s > 0.0 && p.left_s > 0.0).then(|| {
+                let ratio = p.ran_s / p.ran_expected_s;
+                format!(
+                    "; about {:.0} min left (the steps so far took {ratio:.1}× their estimate)",
+                    ratio * p.left_s / 60.0
+                )
+            })
+        };
         eprintln!(
-            "[{:>2}/{n}] {}: {} at {:.0} s",
+            "[{:>2}/{n}] {}: {} at {:.0} s{}",
             k + 1,
             step.describe(),
             if fresh {
@@ -35,7 +85,8 @@ impl ReproduceProgress for Lines {
             } else {
                 "read back from an earlier session".to_string()
             },
-            self.start.elapsed().as_secs_f64()
+            self.start.elapsed().as_secs_f64(),
+            left.unwrap_or_default()
         );
     }
 }
@@ -100,9 +151,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         expected / 60.0,
         out.display()
     );
-    let lines = Lines {
-        start: Instant::now(),
-    };
+    let lines = Lines::new(&cfg);
     let (results, timing) = sama_eval::reproduce(&dir, &cfg, &lines)?;
     let start = lines.start;
     let total_s: f64 = timing.sessions_s.iter().sum();

@@ -182,16 +182,18 @@ impl ReproduceConfig {
     /// Expected wall time of the whole reproduction on a 2-core machine [s]: the training
     /// runs [`PARALLEL_RUNS`] at a time, then the rest.
     pub fn expected_total_s(&self) -> f64 {
-        self.steps()
-            .iter()
-            .map(|s| {
-                if s.is_training() {
-                    self.expected_s(s) / PARALLEL_RUNS as f64
-                } else {
-                    self.expected_s(s)
-                }
-            })
-            .sum()
+        self.steps().iter().map(|s| self.expected_share_s(s)).sum()
+    }
+
+    /// A step's share of [`ReproduceConfig::expected_total_s`] [s]: a training run's expected
+    /// time over the [`PARALLEL_RUNS`] that go at once, any other step's own.
+    pub fn expected_share_s(&self, step: &Step) -> f64 {
+        let e = self.expected_s(step);
+        if step.is_training() {
+            e / PARALLEL_RUNS as f64
+        } else {
+            e
+        }
     }
 
     /// Expected wall time of a step on a 2-core machine [s] (a cost model calibrated on the
@@ -229,8 +231,10 @@ const CORES: f64 = 2.0;
 const PHI_WINDOWS_PER_S: f64 = 45_000.0;
 const DEMO_S: f64 = 0.35;
 const EPISODE_POLICY_S: f64 = 0.12;
-const EPISODE_EXPERT_S: f64 = 1.6;
-const EPISODE_RTMPC_DO_S: f64 = 3.2;
+// one 10 s episode with its controller set up [s]; session 9: Table II on heart + wind (30
+// episodes each of expert, rtmpc-do, sa, sama and sama-true-z) took 11.9 s
+const EPISODE_EXPERT_S: f64 = 0.2;
+const EPISODE_RTMPC_DO_S: f64 = 0.35;
 
 /// pi+mu training samples per second on a dataset of `n` samples, two runs side by side:
 /// 65 k/s up to 20 k samples, 8 k/s less per doubling beyond (the data outgrow the caches),
