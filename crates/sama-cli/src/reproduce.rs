@@ -31,6 +31,23 @@ struct Pace {
     ran_expected_s: f64,
 }
 
+impl Pace {
+    /// A step with `expected` time and `share` of the total ended after `wall` (`fresh`: it
+    /// ran in this session); while steps are left and some ran: the ratio of wall to expected
+    /// time so far, and the time left at that ratio [s].
+    fn finish(&mut self, expected: f64, share: f64, wall: f64, fresh: bool) -> Option<(f64, f64)> {
+        self.left_s = (self.left_s - share).max(0.0);
+        if fresh {
+            self.ran_s += wall;
+            self.ran_expected_s += expected;
+        }
+        (fresh && self.ran_expected_s > 0.0 && self.left_s > 0.0).then(|| {
+            let ratio = self.ran_s / self.ran_expected_s;
+            (ratio, ratio * self.left_s)
+        })
+    }
+}
+
 impl Lines {
     fn new(cfg: &ReproduceConfig) -> Self {
         let expected: Vec<(f64, f64)> = cfg
@@ -60,22 +77,18 @@ impl ReproduceProgress for Lines {
     }
 
     fn finished(&self, k: usize, n: usize, step: &Step, wall_s: f64, fresh: bool) {
-        let left = {
-            let (expected, share) = self.expected.get(k).copied().unwrap_or_default();
-            let mut p = self.pace.lock().unwrap_or_else(|e| e.into_inner());
-            p.left_s = (p.left_s - share).max(0.0);
-            if fresh {
-                p.ran_s += wall_s;
-                p.ran_expected_s += expected;
-            }
-            (fresh && p.ran_expected_s > 0.0 && p.left_s > 0.0).then(|| {
-                let ratio = p.ran_s / p.ran_expected_s;
+        let (expected, share) = self.expected.get(k).copied().unwrap_or_default();
+        let left = self
+            .pace
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .finish(expected, share, wall_s, fresh)
+            .map(|(ratio, left_s)| {
                 format!(
                     "; about {:.0} min left (the steps so far took {ratio:.1}× their estimate)",
-                    ratio * p.left_s / 60.0
+                    left_s / 60.0
                 )
-            })
-        };
+            });
         eprintln!(
             "[{:>2}/{n}] {}: {} at {:.0} s{}",
             k + 1,
@@ -198,4 +211,27 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pace;
+
+    #[test]
+    fn time_left_scales_the_unfinished_estimate_by_the_pace_so_far() {
+        // three steps expected 100 s, 50 s (both training, half of each counts, 2 at a time)
+        // and 10 s
+        let mut p = Pace {
+            left_s: 50.0 + 25.0 + 10.0,
+            ..Pace::default()
+        };
+        // the first was read back: no pace yet
+        assert_eq!(p.finish(100.0, 50.0, 0.0, false), None);
+        // the second took twice its estimate: 10 s left at 2×
+        let (ratio, left) = p.finish(50.0, 25.0, 100.0, true).unwrap();
+        assert_eq!((ratio, left), (2.0, 20.0));
+        // the last: nothing left to estimate
+        assert_eq!(p.finish(10.0, 10.0, 5.0, true), None);
+        assert_eq!(p.left_s, 0.0);
+    }
 }
