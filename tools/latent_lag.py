@@ -42,6 +42,7 @@ def load(path):
 
 
 def main(paths):
+    print("R² of:", "phi " + " ".join(f"z(t-{d:g}s)" for d in LAGS_S))
     table = []
     for path in paths:
         z, zhat = load(path)
@@ -50,8 +51,6 @@ def main(paths):
         ]
         table.append(row)
         print(path, " ".join(f"{v:7.3f}" for v in row))
-    header = "phi " + " ".join(f"z(t-{d:g}s)" for d in LAGS_S)
-    print("R² of:", header)
     print("mean: ", " ".join(f"{v:7.3f}" for v in np.mean(table, axis=0)))
 
 

@@ -58,7 +58,7 @@ impl Lines {
         Lines {
             start: Instant::now(),
             pace: Mutex::new(Pace {
-                left_s: expected.iter().map(|(_, share)| share).sum(),
+                left_s: cfg.expected_total_s(),
                 ..Pace::default()
             }),
             expected,
