@@ -5,7 +5,9 @@
 pi and mu become nn.Sequential modules with the file's tensor names (pi.0.weight … pi.4.bias,
 mu.0.weight … mu.2.bias), and phi (after Phase 2) a module with phi.mlp (Linear, ReLU, Linear,
 ReLU), phi.conv (3 × Conv1d(32, 32, 8, stride 4) with ReLU) and phi.head (Linear(128, 8)); the
-normalizations come along as plain tensors. With CHECK.json (from
+normalizations come along as plain tensors. A file with metadata `phi_input = pairs+force`
+adds to each history row the residual force of paper eq. 8 on the nominal mass (see
+`sama_policy::PhiInput`), which `estimate` computes from consecutive rows. With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
 Needs: torch, safetensors.
@@ -15,6 +17,9 @@ import sys
 
 import torch
 from torch import nn
+
+DT_S = 0.002  # the history's step (500 Hz)
+GRAVITY = 9.81
 from safetensors import safe_open
 from safetensors.torch import load_file
 
@@ -78,11 +83,30 @@ class SamaPolicy(nn.Module):
             o = torch.cat([o, z], dim=-1)
         return self.act_mean + self.act_std * self.pi(o)
 
+    def residual_force(self, x_hist, a_hist):
+        """f̂ of each row from the row after it (the step before), normalized [B, 400, 3]:
+        m̄ (v_t − v_{t−1}) / Δt − (Σ a_{t−1}) R(η_{t−1}) z + m̄ g z over the training half-width
+        of f_ext. The oldest row has no pair before it (0); phi never reads it (rows 340…399)."""
+        m = self.env_mean[0]
+        prev_x, prev_a = x_hist[:, 1:], a_hist[:, 1:]
+        (sr, cr), (sp, cp), (sy, cy) = (
+            (torch.sin(prev_x[..., k]), torch.cos(prev_x[..., k])) for k in (6, 7, 8)
+        )
+        # z_B in the world frame, R = Rz(yaw) Ry(pitch) Rx(roll)
+        z_body = torch.stack([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr], dim=-1)
+        f = m * (x_hist[:, :-1, 3:6] - prev_x[..., 3:6]) / DT_S
+        f = f - prev_a.sum(-1, keepdim=True) * z_body
+        f[..., 2] += m * GRAVITY
+        f = torch.cat([f, torch.zeros_like(f[:, :1])], dim=1)
+        return f / self.env_std[7:10]
+
     def estimate(self, x_hist, a_hist):
         """ẑ from states [B, 400, 12] and rotor thrusts [B, 400, rotors], newest first."""
-        u = torch.cat([(x_hist - self.obs_mean[:12]) / self.obs_std[:12],
-                       (a_hist - self.act_mean) / self.act_std], dim=-1)
-        return self.phi(u)
+        u = [(x_hist - self.obs_mean[:12]) / self.obs_std[:12],
+             (a_hist - self.act_mean) / self.act_std]
+        if self.metadata.get("phi_input", "pairs") == "pairs+force":
+            u.append(self.residual_force(x_hist, a_hist))
+        return self.phi(torch.cat(u, dim=-1))
 
 
 if __name__ == "__main__":

@@ -193,8 +193,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let phase2 = args.phase >= 2 && adaptive && p2.iterations > 0;
     if phase2 {
         eprintln!(
-            "then Phase 2: phi from {} × {} rollouts in `{}`, pi and mu frozen",
-            p2.iterations, p2.rollouts_per_iteration, scenario.name
+            "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, pi and mu frozen",
+            sama_learn::weights::PhiInput::from(p2.phi_input).as_str(),
+            p2.iterations,
+            p2.rollouts_per_iteration,
+            scenario.name
         );
     } else if args.phase >= 2 && !adaptive {
         eprintln!("Phase 2 skipped: an SA policy has no latent to estimate");

@@ -343,13 +343,23 @@ impl ReproduceDir {
         let path = root.join("reproduce.json");
         if path.exists() {
             let text = std::fs::read_to_string(&path).map_err(|e| EvalError::file(&path, e))?;
-            let old: ReproduceConfig = serde_json::from_str(&text)
-                .map_err(|e| EvalError::file(&path, format!("not a reproduction config: {e}")))?;
+            let bad = |e: serde_json::Error| {
+                EvalError::file(&path, format!("not a reproduction config: {e}"))
+            };
+            let mut value: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
+            // written before phi's input had a setting: phi read the paper's pairs
+            if let Some(p2) = value
+                .get_mut("policy_phase2")
+                .and_then(|v| v.as_object_mut())
+            {
+                p2.entry("phi_input").or_insert_with(|| "pairs".into());
+            }
+            let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {
                 return Err(EvalError::file(
                     &path,
                     format!(
-                        "this directory holds a reproduction of other sizes (quick: {}); use another --out or the same sizes",
+                        "this directory holds a reproduction with other settings (quick: {}); use another --out or the same settings",
                         old.quick
                     ),
                 ));

@@ -8,6 +8,7 @@ use std::sync::Mutex;
 
 use sama_eval::experiments::{ReproduceProgress, Step};
 use sama_eval::{reproduce, write_report, ReproduceConfig, ReproduceDir};
+use sama_learn::phase2::PhiInputName;
 use sama_learn::{Method, Phase1Config, Phase2Config};
 
 fn tiny() -> ReproduceConfig {
@@ -141,7 +142,24 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     bigger.table_episodes = 3;
     let err = ReproduceDir::open(&root, &bigger).unwrap_err().to_string();
     assert!(
-        err.contains("reproduce.json") && err.contains("other sizes"),
+        err.contains("reproduce.json") && err.contains("other settings"),
         "{err}"
     );
+
+    // a reproduce.json from before phi's input had a setting reads as the paper's pairs
+    let root_c = scratch("reproduce-c");
+    let text = std::fs::read_to_string(root.join("reproduce.json")).unwrap();
+    let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
+    old["policy_phase2"]
+        .as_object_mut()
+        .unwrap()
+        .remove("phi_input")
+        .expect("written with the setting");
+    std::fs::create_dir_all(&root_c).unwrap();
+    std::fs::write(root_c.join("reproduce.json"), old.to_string()).unwrap();
+    let (mut pairs, mut force) = (cfg.clone(), cfg.clone());
+    pairs.policy_phase2.phi_input = PhiInputName::Pairs;
+    force.policy_phase2.phi_input = PhiInputName::PairsForce;
+    assert!(ReproduceDir::open(&root_c, &force).is_err());
+    assert!(ReproduceDir::open(&root_c, &pairs).is_ok());
 }

@@ -28,11 +28,11 @@ use sama_sim::{
 use serde::{Deserialize, Serialize};
 
 use crate::collect::{CollectSetup, EvalSummary};
-use crate::features::{environment, N_ENV, N_STATE};
+use crate::features::{environment, N_ENV};
 use crate::net::{PhiTrainer, PHI_SPAN};
 use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
 use crate::policy::{latent_r2, state_f32, SamaController};
-use crate::weights::{PhiWeights, PolicyWeights};
+use crate::weights::{PhiInput, PhiWeights, PolicyWeights};
 
 /// Settings of Phase 2 (the `[phase2]` table of the training config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,6 +56,29 @@ pub struct Phase2Config {
     pub learning_rate_final: Option<f64>,
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
     pub eval_episodes: usize,
+    /// What phi's history rows hold: `pairs+force` (default: the pair and the residual force
+    /// of eq. 8 on the nominal mass, `sama_policy::PhiInput`) or `pairs` (the paper's (x, a)).
+    pub phi_input: PhiInputName,
+}
+
+/// [`PhiInput`] as the config spells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PhiInputName {
+    /// [`PhiInput::Pairs`].
+    #[serde(rename = "pairs")]
+    Pairs,
+    /// [`PhiInput::PairsForce`].
+    #[serde(rename = "pairs+force")]
+    PairsForce,
+}
+
+impl From<PhiInputName> for PhiInput {
+    fn from(n: PhiInputName) -> Self {
+        match n {
+            PhiInputName::Pairs => PhiInput::Pairs,
+            PhiInputName::PairsForce => PhiInput::PairsForce,
+        }
+    }
 }
 
 impl Default for Phase2Config {
@@ -69,6 +92,7 @@ impl Default for Phase2Config {
             learning_rate: 1e-3,
             learning_rate_final: None,
             eval_episodes: 10,
+            phi_input: PhiInputName::PairsForce,
         }
     }
 }
@@ -321,18 +345,15 @@ impl Controller for Recorder {
         let d = policy.phi_input_len();
         if self.fill.is_empty() {
             self.fill.resize(d, 0.0);
-            policy.phi_input(&x, None, &mut self.fill);
+            policy.phi_input(&x, None, None, &mut self.fill);
         }
         let observed = Observation {
             privileged: None,
             ..*obs
         };
         let a = self.sama.step(&observed, self.fly_true_z.then_some(&z[..]));
-        let at = self.rows.len();
-        self.rows.resize(at + d, 0.0);
-        self.sama
-            .policy()
-            .phi_input(&x, Some(self.sama.applied()), &mut self.rows[at..]);
+        // the row the controller pushed for this step
+        self.rows.extend_from_slice(&self.sama.last_row()[..d]);
         self.z.extend_from_slice(&z);
         self.z_hat.extend_from_slice(self.sama.z_hat());
         a
@@ -535,11 +556,14 @@ pub fn run_phase2(
         }
         None => {
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
-            let phi = PhiWeights::init(n_act, n_latent, &mut rng);
+            let input = PhiInput::from(cfg.phi_input);
+            let row_len = input.row_len(n_act);
+            let phi = PhiWeights::init(row_len, n_latent, &mut rng);
             let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
             let mut w = base.clone();
             w.phi = Some(phi);
-            (w, trainer, Rollouts::new(N_STATE + n_act), Vec::new(), 0)
+            w.phi_input = input;
+            (w, trainer, Rollouts::new(row_len), Vec::new(), 0)
         }
     };
     let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);

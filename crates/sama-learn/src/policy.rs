@@ -205,6 +205,12 @@ impl SamaController {
         &self.applied
     }
 
+    /// The history row of the last action (normalized, [`Policy::phi_input_len`] entries
+    /// first).
+    pub fn last_row(&self) -> &[f32] {
+        &self.history.last_row()[..]
+    }
+
     /// Rotor thrusts out.
     pub fn n_act(&self) -> usize {
         self.policy.n_act()

@@ -19,9 +19,10 @@
 //!
 //! phi reads a history `[400, 12 + rotors]`, newest row first, each row (x, a) normalized with
 //! the first 12 entries of `norm.obs` and with `norm.act` (`sama-policy` documents the layout
-//! and the start-of-episode fill).
+//! and the start-of-episode fill); with metadata `phi_input = pairs+force` each row adds the
+//! residual force (3 entries, `sama_policy::PhiInput`) and `phi.mlp.0` takes 12 + rotors + 3.
 //!
-//! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`. The policy is
+//! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`, `phi_input`. The policy is
 //! a = denorm(pi([o_n, z])) with z = mu(e_n) (paper eq. 6–7); SA is a = denorm(pi(o_n)).
 
 use std::collections::BTreeMap;
@@ -32,6 +33,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 use sama_sim::process::uniform;
 
 use crate::features::{RefFrame, N_ENV, N_OBS};
+pub use sama_policy::PhiInput;
 
 /// The format tag in the safetensors metadata.
 pub const FORMAT: &str = "sama-policy";
@@ -170,14 +172,11 @@ pub struct PhiWeights {
 }
 
 impl PhiWeights {
-    /// The paper's architecture for `n_act` rotors and latent `n_latent`, PyTorch's default
-    /// initialization.
-    pub fn init(n_act: usize, n_latent: usize, rng: &mut impl RngCore) -> Self {
+    /// The paper's architecture for history rows of `row_len` entries
+    /// ([`PhiInput::row_len`]) and latent `n_latent`, PyTorch's default initialization.
+    pub fn init(row_len: usize, n_latent: usize, rng: &mut impl RngCore) -> Self {
         use sama_policy::{PHI_CHANNELS as C, PHI_CONVS, PHI_FLAT, PHI_KERNEL, PHI_STRIDE};
-        let mlp = vec![
-            Dense::init(crate::features::N_STATE + n_act, C, rng),
-            Dense::init(C, C, rng),
-        ];
+        let mlp = vec![Dense::init(row_len, C, rng), Dense::init(C, C, rng)];
         let conv = (0..PHI_CONVS)
             .map(|_| Conv1d::init(C, C, PHI_KERNEL, PHI_STRIDE, rng))
             .collect();
@@ -306,6 +305,8 @@ pub struct PolicyWeights {
     pub mu: Option<Mlp>,
     /// The adaptation module phi on the history → ẑ (after Phase 2).
     pub phi: Option<PhiWeights>,
+    /// What phi's history rows hold (metadata `phi_input`, written with phi).
+    pub phi_input: PhiInput,
     /// Normalization of the observation o = [x, x_ref].
     pub obs_norm: Normalizer,
     /// Normalization of e.
@@ -347,6 +348,7 @@ impl PolicyWeights {
             pi,
             mu,
             phi: None,
+            phi_input: PhiInput::Pairs,
             obs_norm: Normalizer::identity(N_OBS),
             env_norm: Normalizer::identity(N_ENV),
             act_norm: Normalizer::identity(arch.n_act),
@@ -418,13 +420,16 @@ impl PolicyWeights {
             push(format!("norm.{name}.mean"), vec![n.mean.len()], &n.mean);
             push(format!("norm.{name}.std"), vec![n.std.len()], &n.std);
         }
-        let meta = BTreeMap::from([
+        let mut meta = BTreeMap::from([
             ("format".to_string(), FORMAT.to_string()),
             ("version".to_string(), FORMAT_VERSION.to_string()),
             ("ref_frame".to_string(), self.ref_frame.as_str().to_string()),
             ("method".to_string(), self.method.clone()),
             ("activation".to_string(), "relu".to_string()),
         ]);
+        if self.phi.is_some() {
+            meta.insert("phi_input".into(), self.phi_input.as_str().into());
+        }
         serialize_f32(named, meta)
     }
 
@@ -594,8 +599,18 @@ impl PolicyWeights {
                 })
             }
         };
+        let phi_input = match get_meta("phi_input") {
+            None => PhiInput::Pairs,
+            Some(v) => PhiInput::parse(&v).ok_or_else(|| {
+                werr(
+                    file,
+                    format!("metadata `phi_input` must be pairs or pairs+force, got `{v}`"),
+                )
+            })?,
+        };
         let w = PolicyWeights {
             phi,
+            phi_input,
             obs_norm: norm("obs", N_OBS)?,
             env_norm: norm("env", N_ENV)?,
             act_norm: norm("act", pi.n_out())?,

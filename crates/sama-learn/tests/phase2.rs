@@ -56,7 +56,7 @@ fn rollouts_fly_sama_and_parallel_equals_serial() {
     let setup = w.setup();
     let mut weights = base(&w);
     weights.phi = Some(sama_learn::weights::PhiWeights::init(
-        6,
+        18,
         8,
         &mut sama_sim::process::seeded_rng(1, 2),
     ));

@@ -1,21 +1,24 @@
 //! phi three ways: burn's stride-4 network on whole windows (the paper's, as PyTorch computes
-//! it), the dilated chunk form training uses, and `sama-policy`'s incremental form that flies.
+//! it), the dilated chunk form training uses, and `sama-policy`'s incremental form that flies,
+//! for both history rows (`pairs`, `pairs+force`); and the residual force of `pairs+force`
+//! against the simulator.
 
 use burn::tensor::{Tensor, TensorData};
 use rand::RngCore;
 use sama_learn::features::{RefFrame, N_STATE};
 use sama_learn::net::{training_device, PhiNet, PHI_SPAN};
 use sama_learn::phase2::Rollouts;
-use sama_learn::weights::{Architecture, PhiWeights, PolicyWeights};
+use sama_learn::weights::{Architecture, PhiInput, PhiWeights, PolicyWeights};
 use sama_policy::{History, Policy, PHI_HISTORY};
 use sama_sim::process::{seeded_rng, uniform};
 
 const N_ACT: usize = 6;
-const D: usize = N_STATE + N_ACT;
 const T: usize = 700;
 
-/// A policy with phi and non-trivial normalizations, and a random episode of (x, a).
-fn setup() -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
+/// A policy with phi reading rows of `input` and non-trivial normalizations, and a random
+/// episode of (x, a): x a random walk (as a flight's states are close from step to step), a
+/// anywhere in the thrust range.
+fn setup(input: PhiInput) -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
     let mut rng = seeded_rng(7, 1);
     let arch = Architecture {
         n_act: N_ACT,
@@ -32,13 +35,20 @@ fn setup() -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
         w.act_norm.mean[j] = uniform(&mut rng, 2.0, 4.0) as f32;
         w.act_norm.std[j] = uniform(&mut rng, 0.5, 1.5) as f32;
     }
-    w.phi = Some(PhiWeights::init(N_ACT, 8, &mut rng));
+    w.env_norm.mean[0] = 1.3;
+    for k in 7..10 {
+        w.env_norm.std[k] = 2.6;
+    }
+    w.phi = Some(PhiWeights::init(input.row_len(N_ACT), 8, &mut rng));
+    w.phi_input = input;
     let mut xs = Vec::new();
     let mut acts = Vec::new();
+    let mut x = [0.0f32; N_STATE];
+    x.iter_mut()
+        .for_each(|v| *v = uniform(&mut rng, -1.0, 1.0) as f32);
     for _ in 0..T {
-        let mut x = [0.0f32; N_STATE];
         x.iter_mut()
-            .for_each(|v| *v = uniform(&mut rng, -2.0, 2.0) as f32);
+            .for_each(|v| *v += uniform(&mut rng, -2e-3, 2e-3) as f32);
         let mut a = [0.0f32; N_ACT];
         a.iter_mut()
             .for_each(|v| *v = uniform(&mut rng, 0.0, 8.0) as f32);
@@ -49,17 +59,20 @@ fn setup() -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
     (w, xs, acts)
 }
 
-/// The normalized rows u_t and the fill row, as the policy builds them.
+/// The normalized rows u_t and the fill row, as the policy builds them (each row with the pair
+/// before it, none for step 0).
 fn rows(
     policy: &Policy<Vec<u8>>,
     xs: &[[f32; N_STATE]],
     acts: &[[f32; N_ACT]],
 ) -> (Vec<f32>, Vec<f32>) {
-    let mut fill = vec![0.0f32; D];
-    policy.phi_input(&xs[0], None, &mut fill);
-    let mut u = vec![0.0f32; T * D];
+    let d = policy.phi_input_len();
+    let mut fill = vec![0.0f32; d];
+    policy.phi_input(&xs[0], None, None, &mut fill);
+    let mut u = vec![0.0f32; T * d];
     for t in 0..T {
-        policy.phi_input(&xs[t], Some(&acts[t]), &mut u[t * D..(t + 1) * D]);
+        let prev = (t > 0).then(|| (&xs[t - 1][..], &acts[t - 1][..]));
+        policy.phi_input(&xs[t], Some(&acts[t]), prev, &mut u[t * d..(t + 1) * d]);
     }
     (fill, u)
 }
@@ -73,35 +86,52 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn incremental_phi_equals_burn_on_whole_windows_and_chunks() {
-    let (w, xs, acts) = setup();
+    for input in [PhiInput::Pairs, PhiInput::PairsForce] {
+        incremental_equals_burn(input);
+    }
+}
+
+fn incremental_equals_burn(input: PhiInput) {
+    let (w, xs, acts) = setup(input);
     let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
     assert!(policy.has_phi());
-    // incremental: ẑ_t before pushing step t
+    assert_eq!(policy.phi_input_kind(), input);
+    let d = policy.phi_input_len();
+    assert_eq!(d, input.row_len(N_ACT));
+    // incremental: ẑ_t before pushing step t; the row pushed is the row training records
+    let (fill, u) = rows(&policy, &xs, &acts);
     let mut hist = Box::new(History::new());
     policy.phi_reset(&mut hist, &xs[0]);
+    assert_eq!(&hist.last_row()[..d], &fill[..]);
     let mut inc = vec![0.0f32; T * 8];
     for t in 0..T {
         policy.phi_estimate(&hist, &mut inc[t * 8..(t + 1) * 8]);
         policy.phi_push(&mut hist, &xs[t], &acts[t]);
+        assert_eq!(&hist.last_row()[..d], &u[t * d..(t + 1) * d], "row {t}");
     }
-    let (fill, u) = rows(&policy, &xs, &acts);
+    if input == PhiInput::PairsForce {
+        let force = |t: usize| u[t * d + d - 3..(t + 1) * d].to_vec();
+        assert_eq!(force(0), vec![0.0; 3], "no pair before step 0");
+        assert!(force(1).iter().any(|f| f.abs() > 1e-3), "{:?}", force(1));
+    }
+
     let device = training_device();
     let net = PhiNet::from_weights(w.phi.as_ref().expect("phi"), &device);
 
     // whole windows, newest row first, the fill before step 0
     let ts = [0usize, 1, 5, 63, 339, 340, 341, 399, 400, 401, 555, T - 1];
-    let mut win = Vec::with_capacity(ts.len() * PHI_HISTORY * D);
+    let mut win = Vec::with_capacity(ts.len() * PHI_HISTORY * d);
     for &t in &ts {
         for i in 0..PHI_HISTORY {
             let tau = t as isize - 1 - i as isize;
             if tau < 0 {
                 win.extend_from_slice(&fill);
             } else {
-                win.extend_from_slice(&u[tau as usize * D..(tau as usize + 1) * D]);
+                win.extend_from_slice(&u[tau as usize * d..(tau as usize + 1) * d]);
             }
         }
     }
-    let x = Tensor::<3>::from_data(TensorData::new(win, [ts.len(), PHI_HISTORY, D]), &device);
+    let x = Tensor::<3>::from_data(TensorData::new(win, [ts.len(), PHI_HISTORY, d]), &device);
     let full: Vec<f32> = net
         .forward_windows(x)
         .into_data()
@@ -114,37 +144,54 @@ fn incremental_phi_equals_burn_on_whole_windows_and_chunks() {
             &inc[t * 8..(t + 1) * 8],
         ));
     }
-    assert!(worst <= 1e-5, "incremental vs burn whole windows: {worst}");
+    assert!(
+        worst <= 1e-5,
+        "{input:?}: incremental vs burn whole windows: {worst}"
+    );
     let scale = full.iter().map(|v| v.abs()).fold(0.0, f32::max);
     assert!(scale > 1e-3, "the outputs are not all ~0 ({scale})");
 
     // chunks: the rows of rollouts stored as training stores them
-    let mut data = Rollouts::new(D);
+    let mut data = Rollouts::new(d);
     let z: Vec<f32> = (0..T * 8).map(|k| k as f32).collect();
     data.push(&fill, &u, &z);
     for (t0, b) in [(0usize, 64usize), (300, 64), (T - 100, 100), (17, 1)] {
         let (mut r, mut zz) = (Vec::new(), Vec::new());
         data.chunk(0, t0, b, &mut r, &mut zz);
-        assert_eq!(r.len(), (b + PHI_SPAN - 1) * D);
-        let x = Tensor::<3>::from_data(TensorData::new(r, [1, b + PHI_SPAN - 1, D]), &device);
+        assert_eq!(r.len(), (b + PHI_SPAN - 1) * d);
+        let x = Tensor::<3>::from_data(TensorData::new(r, [1, b + PHI_SPAN - 1, d]), &device);
         let out: Vec<f32> = net.forward_chunks(x).into_data().try_to_vec().expect("f32");
         for uix in 0..b {
             let t = t0 + b - 1 - uix;
             // the targets line up with the windows
             assert_eq!(zz[uix * 8], (t * 8) as f32);
-            let d = max_diff(&out[uix * 8..(uix + 1) * 8], &inc[t * 8..(t + 1) * 8]);
-            assert!(d <= 1e-5, "chunk ({t0}, {b}) window t = {t}: {d}");
+            let diff = max_diff(&out[uix * 8..(uix + 1) * 8], &inc[t * 8..(t + 1) * 8]);
+            assert!(
+                diff <= 1e-5,
+                "{input:?}: chunk ({t0}, {b}) window t = {t}: {diff}"
+            );
         }
     }
 }
 
 #[test]
 fn phi_round_trips_and_bad_phi_is_refused() {
-    let (w, _, _) = setup();
-    let bytes = w.to_safetensors();
-    let back = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect("reads");
-    assert_eq!(back, w);
-    assert_eq!(back.to_safetensors(), bytes);
+    for input in [PhiInput::Pairs, PhiInput::PairsForce] {
+        let (w, _, _) = setup(input);
+        let bytes = w.to_safetensors();
+        let back = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect("reads");
+        assert_eq!(back, w);
+        assert_eq!(back.to_safetensors(), bytes);
+    }
+    let (w, _, _) = setup(PhiInput::Pairs);
+    // rows of the other kind than phi.mlp.0 takes: refused, named
+    let mut other = w.clone();
+    other.phi_input = PhiInput::PairsForce;
+    let err = Policy::from_bytes(other.to_safetensors()).expect_err("refused");
+    assert_eq!(err.name, "phi.mlp.0.weight");
+    let err = PolicyWeights::from_safetensors(&other.to_safetensors(), "w.safetensors", None)
+        .expect_err("refused");
+    assert!(err.to_string().contains("phi.mlp.0.weight"), "{err}");
     // a phi of another width is named, with the rule
     let mut bad = w.clone();
     bad.phi.as_mut().expect("phi").head = sama_learn::weights::Dense {
@@ -162,4 +209,77 @@ fn phi_round_trips_and_bad_phi_is_refused() {
     );
     let err = Policy::from_bytes(bad.to_safetensors()).expect_err("refused");
     assert_eq!(err.name, "phi.head.weight");
+}
+
+/// `pairs+force`: over one simulator step (RK4, 2 ms) of a tilted, moving vehicle under an
+/// external force, the residual force equals f_ext + f_drag on the nominal mass, and adds
+/// (m̄ − m)(v̇ + g z) on another mass (paper eq. 8 rearranged).
+#[test]
+fn residual_force_is_the_external_force_over_a_simulator_step() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use sama_sim::{rk4_step, RigidBodyState, RotorThrusts, Vehicle, Wrench, DT_S, GRAVITY};
+    let (w, _, _) = setup(PhiInput::PairsForce);
+    let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
+    let d = policy.phi_input_len();
+    let vehicle = Vehicle::hexacopter();
+    let (m_nom, scale) = (w.env_norm.mean[0] as f64, w.env_norm.std[7] as f64);
+    for mass in [m_nom, 1.6] {
+        let mut e = vehicle.nominal_params();
+        e.mass = mass;
+        (e.fext_x, e.fext_y, e.fext_z) = (1.0, -2.0, 0.5);
+        let mut s = RigidBodyState::at_rest(Vector3::new(0.5, -0.3, 1.2));
+        s.velocity_world = Vector3::new(1.0, 0.5, -0.2);
+        s.attitude = UnitQuaternion::from_euler_angles(0.2, -0.1, 0.7).into_inner();
+        let f = RotorThrusts::from_slice(&[2.5; 6]).expect("six rotors");
+        let (thrust_n, torque_body) = vehicle.wrench(&f, e.arm);
+        let next = rk4_step(
+            &s,
+            &Wrench {
+                thrust_n,
+                torque_body,
+            },
+            &e,
+            DT_S,
+        );
+        let x32 = |s: &RigidBodyState| s.to_state().map(|v| v as f32);
+        let (x0, x1) = (x32(&s), x32(&next));
+        let a = [2.5f32; 6];
+        let mut u = vec![0.0f32; d];
+        policy.phi_input(x1.as_slice(), Some(&a), Some((x0.as_slice(), &a)), &mut u);
+        let v_dot = (next.velocity_world - s.velocity_world) / DT_S;
+        let drag = -e.cdv * (s.velocity_world + next.velocity_world) / 2.0;
+        let expect = Vector3::new(e.fext_x, e.fext_y, e.fext_z)
+            + drag
+            + (m_nom - mass) * (v_dot + Vector3::new(0.0, 0.0, GRAVITY));
+        for k in 0..3 {
+            let got = u[d - 3 + k] as f64 * scale;
+            assert!(
+                (got - expect[k]).abs() < 2e-3,
+                "mass {mass}, axis {k}: residual {got} N, expected {} N",
+                expect[k]
+            );
+        }
+    }
+    assert_eq!(sama_policy::GRAVITY_M_S2, GRAVITY as f32);
+    assert_eq!(sama_policy::PHI_DT_S, DT_S as f32);
+}
+
+/// An unknown `phi_input` in the metadata is refused by both readers, naming the key.
+#[test]
+fn unknown_phi_input_is_refused() {
+    let (w, _, _) = setup(PhiInput::PairsForce);
+    let mut bytes = w.to_safetensors();
+    let at = bytes
+        .windows(13)
+        .position(|b| b == b"\"pairs+force\"")
+        .expect("the metadata value");
+    bytes[at + 6] = b'-';
+    let err = Policy::from_bytes(bytes.clone()).expect_err("refused");
+    assert_eq!(err.name, "phi_input");
+    let err = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect_err("refused");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("w.safetensors") && msg.contains("phi_input"),
+        "{msg}"
+    );
 }

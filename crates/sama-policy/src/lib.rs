@@ -19,8 +19,8 @@ mod phi;
 
 pub use net::{Policy, PolicyError, MAX_WIDTH};
 pub use phi::{
-    History, PHI_CHANNELS, PHI_CONVS, PHI_FLAT, PHI_HISTORY, PHI_KERNEL, PHI_MAX_INPUT,
-    PHI_OUT_LEN, PHI_STRIDE,
+    History, PhiInput, GRAVITY_M_S2, PHI_CHANNELS, PHI_CONVS, PHI_DT_S, PHI_FLAT, PHI_HISTORY,
+    PHI_KERNEL, PHI_MAX_INPUT, PHI_MAX_ROTORS, PHI_OUT_LEN, PHI_STRIDE,
 };
 
 /// Dimension of the state x (p, v, roll/pitch/yaw, ω).
@@ -97,7 +97,7 @@ pub fn observation(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) 
 /// sin and cos of an f32 without std: in f64, reduced to r ∈ [−π/4, π/4] by multiples of π/2,
 /// then the Taylor series of sin and cos to r¹⁷ and r¹⁶ (error below 1e-16 there, far under
 /// f32's resolution), rounded to f32. Training builds its observations with this same function.
-fn libm_sincos(a: f32) -> (f32, f32) {
+pub(crate) fn libm_sincos(a: f32) -> (f32, f32) {
     use core::f64::consts::FRAC_PI_2;
     // (−1)^n / (2n+1)! and (−1)^n / (2n)!, n = 0…8
     const SIN: [f64; 9] = [

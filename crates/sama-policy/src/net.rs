@@ -1,7 +1,10 @@
 //! pi and mu read in place from safetensors bytes, and their forward pass.
 
 use crate::json::{visit, Entry, Item};
-use crate::phi::{History, PhiLayout, PHI_CHANNELS, PHI_FLAT, PHI_KERNEL, PHI_MAX_INPUT};
+use crate::phi::{
+    History, PhiInput, PhiLayout, GRAVITY_M_S2, PHI_CHANNELS, PHI_DT_S, PHI_FLAT, PHI_KERNEL,
+    PHI_MAX_INPUT, PHI_MAX_ROTORS,
+};
 use crate::{RefFrame, N_ENV, N_OBS, N_STATE};
 
 /// The widest layer this crate computes (scratch on the stack is two buffers of this size).
@@ -171,8 +174,8 @@ impl Mlp {
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
 /// `Arc<[u8]>` or `Vec<u8>` on a host); the tensors are read in place. The layout (see
 /// `sama-learn`'s `weights` module): `pi.{0,2,4}.{weight,bias}`, `mu.{0,2}.*`,
-/// `norm.{obs,env,act}.{mean,std}`, metadata `format = sama-policy`, `version = 1`,
-/// `ref_frame`.
+/// `norm.{obs,env,act}.{mean,std}`, `phi.*` after Phase 2, metadata `format = sama-policy`,
+/// `version = 1`, `ref_frame`, `phi_input` (with phi).
 #[derive(Debug, Clone)]
 pub struct Policy<B> {
     bytes: B,
@@ -189,6 +192,7 @@ struct Layout {
     env: (F32s, F32s),
     act: (F32s, F32s),
     phi: Option<PhiLayout>,
+    phi_input: PhiInput,
     ref_frame: RefFrame,
 }
 
@@ -214,13 +218,14 @@ impl Layout {
             .map_err(|_| err("not a safetensors file (header is not UTF-8)", ""))?;
         let data_len = bytes.len() - header_end;
 
-        let (mut format, mut version, mut frame) = ("", "", "");
+        let (mut format, mut version, mut frame, mut phi_input) = ("", "", "", "pairs");
         visit(header, &mut |item| {
             if let Item::Meta(k, v) = item {
                 match k {
                     "format" => format = v,
                     "version" => version = v,
                     "ref_frame" => frame = v,
+                    "phi_input" => phi_input = v,
                     _ => {}
                 }
             }
@@ -238,6 +243,8 @@ impl Layout {
         }
         let ref_frame = RefFrame::parse(frame)
             .ok_or(err("must be heading, relative or absolute", "ref_frame"))?;
+        let phi_input =
+            PhiInput::parse(phi_input).ok_or(err("must be pairs or pairs+force", "phi_input"))?;
 
         // a tensor by name: its start in the data section, checked against `shape`
         let tensor = |name: &'static str, shape: &[usize]| -> Result<Option<F32s>, PolicyError> {
@@ -357,16 +364,14 @@ impl Layout {
                         PHI_NAMES[0].0,
                     ));
                 }
-                if N_STATE + n_act > PHI_MAX_INPUT {
-                    return Err(err(
-                        "phi takes at most 32 inputs per step (12 + rotors)",
-                        PHI_NAMES[0].0,
-                    ));
+                if n_act > PHI_MAX_ROTORS {
+                    return Err(err("phi takes at most 20 rotors", PHI_NAMES[0].0));
                 }
                 // (n_out, n_in, shape) of each dense map, in PHI_NAMES order
                 let c = PHI_CHANNELS;
+                let row = phi_input.row_len(n_act);
                 let specs: [(usize, usize, [usize; 3], usize); 6] = [
-                    (c, N_STATE + n_act, [c, N_STATE + n_act, 0], 2),
+                    (c, row, [c, row, 0], 2),
                     (c, c, [c, c, 0], 2),
                     (c, c * PHI_KERNEL, [c, c, PHI_KERNEL], 3),
                     (c, c * PHI_KERNEL, [c, c, PHI_KERNEL], 3),
@@ -385,7 +390,7 @@ impl Layout {
                     let w = tensor(wn, &s[..rank]).map_err(|e| {
                         if e.rule == "has the wrong shape" {
                             err(
-                                "has the wrong shape (phi must be the paper's: 12 + rotors → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
+                                "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
                                 wn,
                             )
                         } else {
@@ -414,6 +419,7 @@ impl Layout {
             pi,
             mu,
             phi,
+            phi_input,
             ref_frame,
         })
     }
@@ -464,25 +470,48 @@ impl<B: AsRef<[u8]>> Policy<B> {
         self.layout.phi.is_some()
     }
 
-    /// Width of one history row u = (x_n, a_n): 12 + rotors.
+    /// What phi's history rows hold.
+    pub fn phi_input_kind(&self) -> PhiInput {
+        self.layout.phi_input
+    }
+
+    /// Width of one history row: 12 + rotors, + 3 with [`PhiInput::PairsForce`].
     pub fn phi_input_len(&self) -> usize {
-        N_STATE + self.n_act()
+        self.layout.phi_input.row_len(self.n_act())
     }
 
     /// The normalized history row u for state `x` (12) and rotor thrusts `a` ([N]): x by the
     /// first 12 entries of `norm.obs` (they are x), a by `norm.act`; `a = None` gives the row of
-    /// the start-of-episode fill (the mean training thrust, normalized 0).
-    pub fn phi_input(&self, x: &[f32], a: Option<&[f32]>, u: &mut [f32]) {
+    /// the start-of-episode fill (the mean training thrust, normalized 0). With
+    /// [`PhiInput::PairsForce`] the residual force f̂ follows, from `prev`, the pair (x, a) of
+    /// the step before (0 without one).
+    pub fn phi_input(
+        &self,
+        x: &[f32],
+        a: Option<&[f32]>,
+        prev: Option<(&[f32], &[f32])>,
+        u: &mut [f32],
+    ) {
         let data = self.data();
-        let (obs, act) = (self.layout.obs, self.layout.act);
+        let (obs, act, env) = (self.layout.obs, self.layout.act, self.layout.env);
         for i in 0..N_STATE {
             u[i] = (x[i] - obs.0.get(data, i)) / obs.1.get(data, i);
         }
-        for i in 0..self.n_act() {
+        let n_act = self.n_act();
+        for i in 0..n_act {
             u[N_STATE + i] = match a {
                 Some(a) => (a[i] - act.0.get(data, i)) / act.1.get(data, i),
                 None => 0.0,
             };
+        }
+        if self.layout.phi_input == PhiInput::PairsForce {
+            let f = match prev {
+                Some((xp, ap)) => residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS)),
+                None => [0.0; 3],
+            };
+            for k in 0..3 {
+                u[N_STATE + n_act + k] = f[k] / env.1.get(data, E_FEXT + k);
+            }
         }
     }
 
@@ -490,8 +519,10 @@ impl<B: AsRef<[u8]>> Policy<B> {
     pub fn phi_reset(&self, hist: &mut History, x0: &[f32]) {
         if let Some(phi) = &self.layout.phi {
             let mut u = [0.0f32; PHI_MAX_INPUT];
-            self.phi_input(x0, None, &mut u);
+            self.phi_input(x0, None, None, &mut u);
             phi.reset(self.data(), hist, &u);
+            hist.prev = None;
+            hist.row = u;
         }
     }
 
@@ -499,8 +530,14 @@ impl<B: AsRef<[u8]>> Policy<B> {
     pub fn phi_push(&self, hist: &mut History, x: &[f32], a: &[f32]) {
         if let Some(phi) = &self.layout.phi {
             let mut u = [0.0f32; PHI_MAX_INPUT];
-            self.phi_input(x, Some(a), &mut u);
+            let prev = hist.prev.as_ref().map(|(xp, ap)| (&xp[..], &ap[..]));
+            self.phi_input(x, Some(a), prev, &mut u);
             phi.push(self.data(), hist, &u);
+            let (mut xp, mut ap) = ([0.0f32; N_STATE], [0.0f32; PHI_MAX_ROTORS]);
+            xp.copy_from_slice(&x[..N_STATE]);
+            ap[..self.n_act()].copy_from_slice(&a[..self.n_act()]);
+            hist.prev = Some((xp, ap));
+            hist.row = u;
         }
     }
 
@@ -566,6 +603,27 @@ const BIAS_NAMES: [[&str; MAX_LAYERS + 1]; 2] = [
         "mu.8.bias",
     ],
 ];
+
+/// Indices of the mass and of f_ext in e (and in `norm.env`).
+const E_MASS: usize = 0;
+const E_FEXT: usize = 7;
+
+/// The residual force of paper eq. 8 on the nominal mass `m_nom` [N, world frame] over the step
+/// from `(x_prev, a_prev)` to the state `x` ([`PhiInput::PairsForce`]).
+fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> [f32; 3] {
+    let (sr, cr) = crate::libm_sincos(x_prev[6]);
+    let (sp, cp) = crate::libm_sincos(x_prev[7]);
+    let (sy, cy) = crate::libm_sincos(x_prev[8]);
+    // z_B in the world frame: R = Rz(yaw) Ry(pitch) Rx(roll) applied to e_z
+    let z_body = [cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr];
+    let thrust: f32 = a_prev.iter().sum();
+    let mut f = [0.0f32; 3];
+    for k in 0..3 {
+        f[k] = m_nom * (x[3 + k] - x_prev[3 + k]) / PHI_DT_S - thrust * z_body[k];
+    }
+    f[2] += m_nom * GRAVITY_M_S2;
+    f
+}
 
 /// phi's (weight, bias) names in the order of its dense maps.
 const PHI_NAMES: [(&str, &str); 6] = [

@@ -4,6 +4,7 @@
 //!
 //! ```text
 //! u_i = [(x − mean_obs[..12]) / std_obs[..12], (a − mean_act) / std_act]   (18 for 6 rotors)
+//!       (+ f̂_n, 3 entries, with `phi_input = pairs+force`: see [`PhiInput`])
 //! h_i = ReLU(W₂ ReLU(W₁ u_i + b₁) + b₂)                                     (32)  phi.mlp.{0,2}
 //! 3 × ReLU(Conv1d(32, 32, kernel 8, stride 4)) over i: 400 → 99 → 23 → 4       phi.conv.{0,2,4}
 //! ẑ = W_head flatten(…) + b_head                                 (128 → 8)   phi.head
@@ -27,6 +28,12 @@ use crate::net::Dense;
 
 /// Pairs in phi's history.
 pub const PHI_HISTORY: usize = 400;
+/// The step of the history [s]: one pair per 500 Hz control step (paper §V-A).
+pub const PHI_DT_S: f32 = 0.002;
+/// Gravity in the residual force [m/s²] (the simulator's g).
+pub const GRAVITY_M_S2: f32 = 9.81;
+/// Rotors phi takes at most.
+pub const PHI_MAX_ROTORS: usize = 20;
 /// Channels of the per-step projection and of the convolutions.
 pub const PHI_CHANNELS: usize = 32;
 /// Kernel size of each convolution.
@@ -39,8 +46,53 @@ pub const PHI_CONVS: usize = 3;
 pub const PHI_OUT_LEN: usize = 4;
 /// Width of the flattened convolution output.
 pub const PHI_FLAT: usize = PHI_CHANNELS * PHI_OUT_LEN;
-/// The largest per-step input (12 state entries and up to 20 rotors).
-pub const PHI_MAX_INPUT: usize = 32;
+/// The largest per-step input (12 state entries, up to 20 rotors, 3 of the residual force).
+pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 3;
+
+/// What a row of phi's history holds (metadata `phi_input` of the weights file; a file
+/// without it is `pairs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhiInput {
+    /// The paper's (state, action) pair (x_n, a_n): 12 + rotors entries.
+    Pairs,
+    /// The pair and the residual force of paper eq. 8 on the nominal mass m̄, world frame,
+    ///
+    /// f̂_t = m̄ (v_t − v_{t−1}) / Δt − (Σᵢ a_{t−1,i}) R(η_{t−1}) z + m̄ g z,
+    ///
+    /// normalized per axis by the training half-width of f_ext (`norm.env.std[7..10]`; m̄ is
+    /// `norm.env.mean[0]`, Δt = [`PHI_DT_S`]). On a vehicle of mass m it is f_ext + f_drag +
+    /// (m̄ − m)(v̇ + g z): what the wind and the mass do, seen one step after they act, where
+    /// the pair alone shows them only as a drift of v over many steps. It is 0 in the rows
+    /// without a previous pair (the start-of-episode fill and the first step). 12 + rotors + 3.
+    PairsForce,
+}
+
+impl PhiInput {
+    /// The metadata value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            PhiInput::Pairs => "pairs",
+            PhiInput::PairsForce => "pairs+force",
+        }
+    }
+
+    /// From the metadata value (None if it is neither).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "pairs" => Some(PhiInput::Pairs),
+            "pairs+force" => Some(PhiInput::PairsForce),
+            _ => None,
+        }
+    }
+
+    /// Entries of a row for `n_act` rotors.
+    pub const fn row_len(self, n_act: usize) -> usize {
+        match self {
+            PhiInput::Pairs => crate::N_STATE + n_act,
+            PhiInput::PairsForce => crate::N_STATE + n_act + 3,
+        }
+    }
+}
 
 const C: usize = PHI_CHANNELS;
 const K: usize = PHI_KERNEL;
@@ -71,7 +123,7 @@ pub(crate) struct PhiLayout {
 }
 
 /// phi's state over an episode: the ring buffers of the incremental convolution (about 44 KB,
-/// no allocation; keep it in a `static` or a `Box`).
+/// no allocation; keep it in a `static` or a `Box`), the last pair pushed and its row.
 #[derive(Debug, Clone)]
 pub struct History {
     d0: [[f32; C]; R0],
@@ -80,6 +132,10 @@ pub struct History {
     d3: [[f32; C]; R3],
     /// Index of the newest entry in each ring.
     head: [usize; 4],
+    /// The last pair pushed (x, a [N]), if any since the reset.
+    pub(crate) prev: Option<([f32; crate::N_STATE], [f32; PHI_MAX_ROTORS])>,
+    /// The last row pushed (or the fill row).
+    pub(crate) row: [f32; PHI_MAX_INPUT],
 }
 
 impl Default for History {
@@ -97,7 +153,15 @@ impl History {
             d2: [[0.0; C]; R2],
             d3: [[0.0; C]; R3],
             head: [0; 4],
+            prev: None,
+            row: [0.0; PHI_MAX_INPUT],
         }
+    }
+
+    /// The last row pushed into the history (the fill row after a reset), normalized as phi
+    /// reads it; the first [`crate::Policy::phi_input_len`] entries are the row.
+    pub fn last_row(&self) -> &[f32; PHI_MAX_INPUT] {
+        &self.row
     }
 }
 
