@@ -194,7 +194,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     if phase2 {
         eprintln!(
             "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, pi and mu frozen",
-            sama_learn::weights::PhiInput::from(p2.phi_input).as_str(),
+            p2.phi_input.as_str(),
             p2.iterations,
             p2.rollouts_per_iteration,
             scenario.name

@@ -8,7 +8,7 @@ use std::sync::Mutex;
 
 use sama_eval::experiments::{ReproduceProgress, Step};
 use sama_eval::{reproduce, write_report, ReproduceConfig, ReproduceDir};
-use sama_learn::phase2::PhiInputName;
+use sama_learn::weights::PhiInput;
 use sama_learn::{Method, Phase1Config, Phase2Config};
 
 fn tiny() -> ReproduceConfig {
@@ -158,8 +158,8 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     std::fs::create_dir_all(&root_c).unwrap();
     std::fs::write(root_c.join("reproduce.json"), old.to_string()).unwrap();
     let (mut pairs, mut force) = (cfg.clone(), cfg.clone());
-    pairs.policy_phase2.phi_input = PhiInputName::Pairs;
-    force.policy_phase2.phi_input = PhiInputName::PairsForce;
+    pairs.policy_phase2.phi_input = PhiInput::Pairs;
+    force.policy_phase2.phi_input = PhiInput::PairsForce;
     assert!(ReproduceDir::open(&root_c, &force).is_err());
     assert!(ReproduceDir::open(&root_c, &pairs).is_ok());
 }

@@ -8,27 +8,56 @@
 
 use sama_sim::{EnvParams, RefWindow, State, StateBounds, N_PARAMS, WINDOW_LEN};
 
-pub use sama_policy::{RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
+pub use sama_policy::{PhiInput, RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
 
 // sama-policy has no dependencies, so it states the sizes itself; they must be the simulator's
 const _: () = assert!(N_ENV == N_PARAMS && sama_policy::WINDOW_LEN == WINDOW_LEN);
 
+/// A `sama-policy` enum (no serde there: it is `no_std` without dependencies) read from its
+/// name in a config file by `parse`; the error names `key` and the `expected` names.
+fn deserialize_named<'de, D: serde::Deserializer<'de>, T>(
+    d: D,
+    parse: fn(&str) -> Option<T>,
+    key: &str,
+    expected: &str,
+) -> Result<T, D::Error> {
+    use serde::Deserialize;
+    let s = String::deserialize(d)?;
+    parse(&s).ok_or_else(|| {
+        serde::de::Error::custom(format!("unknown {key} `{s}`: expected {expected}"))
+    })
+}
+
 /// `ref_frame` in config files: `"heading"`, `"relative"` or `"absolute"`.
 pub(crate) mod ref_frame_serde {
     use super::RefFrame;
-    use serde::{Deserialize, Deserializer, Serializer};
+    use serde::{Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(f: &RefFrame, s: S) -> Result<S::Ok, S::Error> {
         s.serialize_str(f.as_str())
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<RefFrame, D::Error> {
-        let s = String::deserialize(d)?;
-        RefFrame::parse(&s).ok_or_else(|| {
-            serde::de::Error::custom(format!(
-                "unknown ref_frame `{s}`: expected heading, relative or absolute"
-            ))
-        })
+        super::deserialize_named(
+            d,
+            RefFrame::parse,
+            "ref_frame",
+            "heading, relative or absolute",
+        )
+    }
+}
+
+/// `phi_input` in config files: `"pairs+force"` or `"pairs"`.
+pub(crate) mod phi_input_serde {
+    use super::PhiInput;
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(p: &PhiInput, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(p.as_str())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<PhiInput, D::Error> {
+        super::deserialize_named(d, PhiInput::parse, "phi_input", "pairs+force or pairs")
     }
 }
 

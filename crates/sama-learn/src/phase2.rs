@@ -57,28 +57,9 @@ pub struct Phase2Config {
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
     pub eval_episodes: usize,
     /// What phi's history rows hold: `pairs+force` (default: the pair and the residual force
-    /// of eq. 8 on the nominal mass, `sama_policy::PhiInput`) or `pairs` (the paper's (x, a)).
-    pub phi_input: PhiInputName,
-}
-
-/// [`PhiInput`] as the config spells it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum PhiInputName {
-    /// [`PhiInput::Pairs`].
-    #[serde(rename = "pairs")]
-    Pairs,
-    /// [`PhiInput::PairsForce`].
-    #[serde(rename = "pairs+force")]
-    PairsForce,
-}
-
-impl From<PhiInputName> for PhiInput {
-    fn from(n: PhiInputName) -> Self {
-        match n {
-            PhiInputName::Pairs => PhiInput::Pairs,
-            PhiInputName::PairsForce => PhiInput::PairsForce,
-        }
-    }
+    /// of eq. 8 on the nominal mass, [`PhiInput::PairsForce`]) or `pairs` (the paper's (x, a)).
+    #[serde(with = "crate::features::phi_input_serde")]
+    pub phi_input: PhiInput,
 }
 
 impl Default for Phase2Config {
@@ -92,7 +73,7 @@ impl Default for Phase2Config {
             learning_rate: 1e-3,
             learning_rate_final: None,
             eval_episodes: 10,
-            phi_input: PhiInputName::PairsForce,
+            phi_input: PhiInput::PairsForce,
         }
     }
 }
@@ -556,7 +537,7 @@ pub fn run_phase2(
         }
         None => {
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
-            let input = PhiInput::from(cfg.phi_input);
+            let input = cfg.phi_input;
             let row_len = input.row_len(n_act);
             let phi = PhiWeights::init(row_len, n_latent, &mut rng);
             let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
