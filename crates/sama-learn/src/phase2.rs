@@ -531,6 +531,18 @@ pub fn run_phase2(
                 file: "phase-2 checkpoint".into(),
                 rule: "the checkpoint's policy has no phi".into(),
             })?;
+            // the stored rollouts and phi's first layer are rows of the checkpoint's kind
+            if cp.weights.phi_input != cfg.phi_input {
+                return Err(LearnError::File {
+                    file: "phase-2 checkpoint".into(),
+                    rule: format!(
+                        "phi_input: the checkpoint was trained with \"{}\", the config asks for \
+                         \"{}\" (set [phase2] phi_input back, or train Phase 2 afresh)",
+                        cp.weights.phi_input.as_str(),
+                        cfg.phi_input.as_str()
+                    ),
+                });
+            }
             let trainer =
                 PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
             (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)

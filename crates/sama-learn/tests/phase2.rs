@@ -167,6 +167,16 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
     assert_eq!(cp.iteration, 0, "only iteration 0 was saved");
     // as a run directory stores it: the rollouts through their bytes
     cp.data = Rollouts::from_bytes(&cp.data.to_bytes()).unwrap();
+    // a config whose phi reads other rows than the checkpoint's is refused, and names the field
+    let other = Phase2Config {
+        phi_input: match cfg.phi_input {
+            sama_policy::PhiInput::Pairs => sama_policy::PhiInput::PairsForce,
+            sama_policy::PhiInput::PairsForce => sama_policy::PhiInput::Pairs,
+        },
+        ..small()
+    };
+    let err = run_phase2(&setup, &other, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    assert!(err.to_string().contains("phi_input"), "{err}");
     let resumed = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
