@@ -81,6 +81,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
     let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())?;
+    if let Some(path) = &args.out {
+        sama_sim::io::check_target(path).map_err(anyhow::Error::msg)?;
+    }
     let mut controller = proto.make();
     // `sama` never sees e: z = mu(e) is filled into its log afterwards, for the CSV and R²
     let probe = match &proto {
@@ -251,6 +254,32 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
     Ok(())
 }
 
+/// The names in a comma-separated `--controllers` list (at least one).
+fn controller_list(list: &str) -> Result<Vec<String>> {
+    let names: Vec<String> = list
+        .split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect();
+    if names.is_empty() {
+        anyhow::bail!(
+            "--controllers: names no controller (a comma-separated list, e.g. expert,rtmpc-do)"
+        );
+    }
+    Ok(names)
+}
+
+/// Most episodes one command flies: `--episodes` and `--final-eval` take 1 to this.
+pub const MAX_EPISODES: u64 = 100_000;
+
+/// Parser of an episode count: 1 to [`MAX_EPISODES`].
+pub fn episodes_parser() -> impl clap::builder::TypedValueParser<Value = usize> {
+    use clap::builder::TypedValueParser;
+    clap::value_parser!(u64)
+        .range(1..=MAX_EPISODES)
+        .map(|n| n as usize)
+}
+
 /// Arguments of `sama bench`.
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -294,12 +323,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         trajectory: &trajectory,
     };
     let mut rows_out = Vec::new();
-    for name in args
-        .controllers
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-    {
+    for name in &controller_list(&args.controllers)? {
         let proto = Prototype::new(name, &vehicle, &expert, args.run.as_deref())?;
         let t = sama_eval::time_actions(name, &proto, &setup, args.seed);
         eprintln!(
@@ -339,7 +363,7 @@ pub struct EvalArgs {
     #[arg(long)]
     controllers: Option<String>,
     /// Episodes per controller: the realizations of seeds 0…N−1 (as `simulate --seed k`).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = episodes_parser())]
     episodes: usize,
     /// Vehicle: hexacopter, quadrotor, or a TOML file.
     #[arg(long, default_value = "hexacopter")]
@@ -360,11 +384,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let trajectory = Trajectory::resolve(&args.trajectory)?;
     let expert = load_expert_config(args.expert_config.as_deref())?;
     let names: Vec<String> = match &args.controllers {
-        Some(list) => list
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .filter(|s| !s.is_empty())
-            .collect(),
+        Some(list) => controller_list(list)?,
         None => {
             let mut v: Vec<String> = ["sama", "sama-true-z", "expert", "rtmpc-do"]
                 .iter()

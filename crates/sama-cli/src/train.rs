@@ -52,7 +52,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
     phase: u8,
     /// Realizations of the training environment for the final evaluation.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::commands::episodes_parser())]
     final_eval: usize,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
@@ -163,6 +163,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             if args.phase == 1 && run.has_phase2() {
                 bail!(
                     "{}: --phase 1: this run has gone on to Phase 2 already (its weights hold phi); resume it without --phase 1",
+                    run.root().display()
+                );
+            }
+            run.ensure_checkpoint_dir()?;
+            if !run.has_phase1() && !run.has_phase2() {
+                eprintln!(
+                    "{}: no checkpoint yet: training starts from the beginning",
                     run.root().display()
                 );
             }

@@ -135,3 +135,134 @@ fn reproduce_plan_lists_every_step_and_runs_nothing() {
         "--plan must not create the directory"
     );
 }
+
+#[test]
+fn an_array_longer_than_its_field_is_refused() {
+    // serde's arrays under toml would read [1.0, 1.3] and drop the rest
+    let path = vehicle_with(
+        "long_range",
+        ("mass = [1.0, 1.6]", "mass = [1.0, 1.3, 1.6]"),
+    );
+    expect_error(
+        &["simulate", "--vehicle", &path],
+        &["vehicle.toml:", "invalid length 3", "an array of 2 numbers"],
+    );
+}
+
+#[test]
+fn unknown_or_repeated_csv_columns() {
+    let dir = scratch("csv_columns");
+    let path = dir.join("extra.csv");
+    std::fs::write(&path, "t,px,py,pz,vX\n0,0,0,1,0\n1,1,0,1,0\n").unwrap();
+    expect_error(
+        &["simulate", "--trajectory", path.to_str().unwrap()],
+        &["extra.csv", "header", "unknown column `vX`"],
+    );
+    let path = dir.join("twice.csv");
+    std::fs::write(&path, "t,px,py,pz,px\n0,0,0,1,0\n1,1,0,1,0\n").unwrap();
+    expect_error(
+        &["simulate", "--trajectory", path.to_str().unwrap()],
+        &["twice.csv", "column `px` appears twice"],
+    );
+    let path = dir.join("long.csv");
+    std::fs::write(&path, "t,px,py,pz\n0,0,0,1\n1e300,1,0,1\n").unwrap();
+    expect_error(
+        &["simulate", "--trajectory", path.to_str().unwrap()],
+        &["long.csv", "field `t`", "to 3600 s", "got 1e300"],
+    );
+}
+
+#[test]
+fn an_output_that_is_not_a_regular_file_is_refused_before_flying() {
+    let dir = scratch("out_dir");
+    expect_error(
+        &["simulate", "--out", dir.to_str().unwrap()],
+        &["exists and is not a regular file"],
+    );
+    expect_error(
+        &["simulate", "--out", "no/such/dir/log.csv"],
+        &["no/such/dir/log.csv", "does not exist"],
+    );
+}
+
+#[test]
+fn episode_counts_and_controller_lists_out_of_range() {
+    for n in ["0", "18446744073709551615"] {
+        let out = sama(&["eval", "--controllers", "lqr", "--episodes", n]);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("--episodes") && err.contains("1..=100000"),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    expect_error(
+        &["eval", "--controllers", " , ,"],
+        &["--controllers", "names no controller"],
+    );
+    expect_error(
+        &["bench", "--controllers", ""],
+        &["--controllers", "names no controller"],
+    );
+}
+
+#[test]
+fn expert_weights_and_tube_sizes_out_of_range() {
+    let dir = scratch("expert_range");
+    let path = dir.join("expert.toml");
+    for (text, needles) in [
+        (
+            "q_diag = [1e300, 1000.0, 1000.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1]\n",
+            ["field `q_diag`", "[0, 1e6]"],
+        ),
+        (
+            "tube_rollouts = 100000000\n",
+            ["field `tube_steps`", "at most 1000000"],
+        ),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let file = path.to_str().unwrap();
+        let args = [
+            "simulate",
+            "--controller",
+            "expert",
+            "--expert-config",
+            file,
+        ];
+        expect_error(&args, &[&["expert.toml"][..], &needles].concat());
+    }
+}
+
+#[test]
+fn a_training_config_names_its_sections() {
+    let dir = scratch("train_config");
+    let path = dir.join("train.toml");
+    let out = dir.join("r");
+    for (text, needles) in [
+        (
+            "[expert]\nhorizon = 0\n",
+            ["train.toml: field `expert.horizon`", "must be in 2..="],
+        ),
+        (
+            "[phase1]\npi_hidden = 513\n",
+            ["train.toml: field `phase1.pi_hidden`", "at most 512"],
+        ),
+        // a run's config.toml, with its format and version, is a valid --config (tests/train.rs);
+        // another format is not
+        (
+            "format = 2\nsama_version = \"0.1.0\"\n",
+            ["train.toml: field `format`", "reads format 1"],
+        ),
+    ] {
+        std::fs::write(&path, text).unwrap();
+        let args = [
+            "train",
+            "--config",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        expect_error(&args, &needles);
+    }
+}

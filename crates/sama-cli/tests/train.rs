@@ -201,6 +201,15 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         !killed.join("summary.json").exists(),
         "killed before the end"
     );
+    // the run's own config.toml is a valid --config, and gives the same run again
+    let again = root.join("again");
+    train(&again, &straight.join("config.toml"));
+    assert!(
+        std::fs::read(again.join("weights.safetensors")).unwrap()
+            == std::fs::read(straight.join("weights.safetensors")).unwrap(),
+        "a run trained from another run's config.toml differs from it"
+    );
+
     let resumed = json(&sama(&[
         "train",
         "--resume",
@@ -357,4 +366,44 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         &["train", "--resume", other.to_str().unwrap()],
         &["format 99"],
     );
+
+    // a checkpoint whose optimizer state does not decode, or whose index names a file outside
+    // checkpoint/, is refused with the file named
+    let copy_run = |name: &str| {
+        let dir = root.join(name);
+        std::fs::create_dir_all(dir.join("checkpoint")).unwrap();
+        for sub in ["", "checkpoint"] {
+            for e in std::fs::read_dir(straight.join(sub)).unwrap() {
+                let e = e.unwrap();
+                if e.file_type().unwrap().is_file() {
+                    std::fs::copy(e.path(), dir.join(sub).join(e.file_name())).unwrap();
+                }
+            }
+        }
+        let index: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("checkpoint/phase2.json")).unwrap(),
+        )
+        .unwrap();
+        (dir, index)
+    };
+    // `train` names the run before it reads the checkpoint: the error is the last line
+    let bad_resume = |dir: &std::path::Path, needles: &[&str]| {
+        let out = sama(&["train", "--resume", dir.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        let last = err.trim_end().lines().last().unwrap_or("");
+        assert!(last.starts_with("error: "), "{err}");
+        for n in needles {
+            assert!(last.contains(n), "{last:?} should contain {n:?}");
+        }
+    };
+    let (dir, index) = copy_run("bad-adam");
+    let adam = index["optimizer"].as_str().unwrap().to_string();
+    std::fs::write(dir.join("checkpoint").join(&adam), b"not adam").unwrap();
+    bad_resume(&dir, &[&adam, "not an optimizer state"]);
+    let (dir, mut index) = copy_run("bad-index");
+    index["weights"] = "/etc/passwd".into();
+    std::fs::write(dir.join("checkpoint/phase2.json"), index.to_string()).unwrap();
+    bad_resume(&dir, &["phase2.json", "`/etc/passwd`", "plain file name"]);
 }

@@ -23,8 +23,10 @@ use crate::linearize::{hover_jacobian, NU, NX};
 #[serde(deny_unknown_fields)]
 pub struct LqrWeights {
     /// Diagonal of Q over (p, v, φ θ ψ, ω): default (1000·I₃, 10·I₃, I₃, 0.1·I₃).
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub q_diag: [f64; NX],
     /// Diagonal of R over (δf [N], τ [N m]): default I₄.
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub r_diag: [f64; NU],
 }
 

@@ -51,12 +51,16 @@ use crate::tube::{monte_carlo_tube, TubeCache, TubeDraws, TubeSettings};
 #[serde(deny_unknown_fields, default)]
 pub struct RtmpcConfig {
     /// Diagonal of the stage weight Q of eq. 4 over (p, v, φ θ ψ, ω).
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub q_diag: [f64; NX],
     /// Diagonal of the stage weight R of eq. 4 over (δf [N], τ [N m]).
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub r_diag: [f64; NU],
     /// Diagonal of the ancillary LQR's state weight (gain K at the control step).
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub ancillary_q_diag: [f64; NX],
     /// Diagonal of the ancillary LQR's input weight.
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub ancillary_r_diag: [f64; NU],
     /// Planning horizon N (paper: 25).
     pub horizon: usize,
@@ -72,6 +76,7 @@ pub struct RtmpcConfig {
     pub tube_seed: u64,
     /// Fraction of the rotors' margin around the equilibrium given to (τ_x, τ_y, τ_z); the rest
     /// goes to the collective thrust.
+    #[serde(deserialize_with = "sama_sim::error::exact_array")]
     pub torque_share: [f64; 3],
     /// The input tightening KZ is capped at this fraction of each input's half-range.
     pub tightening_cap: f64,
@@ -126,16 +131,24 @@ impl RtmpcConfig {
             ("q_diag", &self.q_diag[..]),
             ("ancillary_q_diag", &self.ancillary_q_diag[..]),
         ] {
-            if d.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-                return bad(name, format!("entries must be finite and >= 0, got {d:?}"));
+            if d.iter().any(|v| !(0.0..=WEIGHT_MAX).contains(v)) {
+                return bad(
+                    name,
+                    format!(
+                        "entries must be in [0, {WEIGHT_MAX:e}] (the QP's conditioning), got {d:?}"
+                    ),
+                );
             }
         }
         for (name, d) in [
             ("r_diag", &self.r_diag[..]),
             ("ancillary_r_diag", &self.ancillary_r_diag[..]),
         ] {
-            if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return bad(name, format!("entries must be finite and > 0, got {d:?}"));
+            if d.iter().any(|v| !(WEIGHT_MIN..=WEIGHT_MAX).contains(v)) {
+                return bad(
+                    name,
+                    format!("entries must be in [{WEIGHT_MIN:e}, {WEIGHT_MAX:e}] (the QP's conditioning), got {d:?}"),
+                );
             }
         }
         if self.horizon < 2 || self.horizon > WINDOW_LEN_MAX {
@@ -157,6 +170,16 @@ impl RtmpcConfig {
             return bad(
                 "tube_rollouts",
                 "tube_rollouts and tube_steps must be >= 1".to_string(),
+            );
+        }
+        if self.tube_rollouts.saturating_mul(self.tube_steps) > TUBE_STEPS_MAX {
+            return bad(
+                "tube_steps",
+                format!(
+                    "tube_rollouts × tube_steps must be at most {TUBE_STEPS_MAX} (the simulated \
+                     steps of one tube), got {} × {}",
+                    self.tube_rollouts, self.tube_steps
+                ),
             );
         }
         let share: f64 = self.torque_share.iter().sum();
@@ -181,6 +204,16 @@ impl RtmpcConfig {
         Ok(())
     }
 }
+
+/// Largest entry of Q and R, and smallest of R. At the corners of this range (Q = 1e6 I,
+/// R = 1e-6 I) the expert still solved every QP of a nominal heart; with Q entries of 1e20 and
+/// more every step fell back to Clarabel, minutes per episode.
+const WEIGHT_MAX: f64 = 1e6;
+const WEIGHT_MIN: f64 = 1e-6;
+
+/// Most closed-loop steps of the Monte-Carlo tube (rollouts × steps; 16 000 by default; its
+/// draws take 48 bytes a step).
+const TUBE_STEPS_MAX: usize = 1_000_000;
 
 /// The reference window's length bounds the horizon.
 const WINDOW_LEN_MAX: usize = sama_sim::WINDOW_LEN;

@@ -16,7 +16,7 @@ pub enum EvalError {
     Policy(#[from] sama_learn::policy::PolicyError),
     /// The LQR design failed (the vehicle's hover model is not stabilizable).
     #[error("LQR design: {0}")]
-    Design(#[from] sama_control::DareError),
+    Design(sama_control::DareError),
     /// A wrong name or a missing argument.
     #[error("{0}")]
     Usage(String),
@@ -28,6 +28,14 @@ pub enum EvalError {
         /// What went wrong.
         rule: String,
     },
+}
+
+// not `#[from]`: that would make the DARE error the source too, and the CLI, which prints the
+// chain of sources, would say it twice
+impl From<sama_control::DareError> for EvalError {
+    fn from(e: sama_control::DareError) -> Self {
+        EvalError::Design(e)
+    }
 }
 
 impl EvalError {

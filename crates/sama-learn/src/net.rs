@@ -133,6 +133,11 @@ fn adam(bytes: Option<Vec<u8>>) -> Result<ModuleOptimizer, String> {
     }
 }
 
+/// Whether `bytes` decode as an Adam state (a checkpoint's, read back).
+pub(crate) fn check_adam_bytes(bytes: &[u8]) -> Result<(), String> {
+    adam(Some(bytes.to_vec())).map(|_| ())
+}
+
 /// Adam's state as bytes (for the checkpoint).
 fn adam_bytes(optim: &ModuleOptimizer) -> Result<Vec<u8>, String> {
     optim

@@ -176,6 +176,21 @@ impl Phase1Config {
                 ("phase1.mu_hidden", self.mu_hidden),
             ],
         )?;
+        for (field, width) in [
+            ("phase1.pi_hidden", self.pi_hidden),
+            ("phase1.mu_hidden", self.mu_hidden),
+        ] {
+            if width > sama_policy::MAX_WIDTH {
+                return Err(sama_sim::ConfigError::invalid(
+                    file,
+                    field,
+                    format!(
+                        "must be at most {} (the widest layer `sama-policy` computes), got {width}",
+                        sama_policy::MAX_WIDTH
+                    ),
+                ));
+            }
+        }
         check_learning_rate(file, "phase1.learning_rate", self.learning_rate)
     }
 
@@ -330,6 +345,9 @@ pub enum LearnError {
     /// The policy cannot be flown.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
+    /// A config (a run's `config.toml`) breaks a rule; the message names the file and field.
+    #[error(transparent)]
+    Config(#[from] sama_sim::ConfigError),
     /// The run was stopped by [`Progress::should_stop`].
     #[error("training interrupted")]
     Interrupted,

@@ -80,6 +80,10 @@ impl TrainConfig {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct TrainConfigFile {
+    /// A run's own `config.toml` carries these; `format` must be this sama's.
+    format: Option<u32>,
+    #[serde(rename = "sama_version")] // informational: the version that wrote the file
+    _sama_version: Option<String>,
     seed: Option<u64>,
     trajectory: Option<String>,
     scenario: Option<String>,
@@ -93,6 +97,13 @@ impl TrainConfig {
     /// A user config (`sama train --config FILE`): the fields given replace the defaults.
     pub fn from_user_toml(text: &str, file: &str) -> Result<Self, sama_sim::ConfigError> {
         let f: TrainConfigFile = parse_toml(text, file)?;
+        if let Some(v) = f.format.filter(|v| *v != RUN_FORMAT) {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "format",
+                format!("this sama reads format {RUN_FORMAT}, the file says {v}"),
+            ));
+        }
         let d = TrainConfig::defaults();
         let c = TrainConfig {
             seed: f.seed.unwrap_or(d.seed),
@@ -110,7 +121,9 @@ impl TrainConfig {
 
     /// Checks every section's rules.
     pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
-        self.expert.validate(file)?;
+        self.expert
+            .validate(file)
+            .map_err(|e| e.in_section("expert"))?;
         self.phase1.validate(file)?;
         self.phase2.validate(file)
     }
@@ -191,7 +204,7 @@ impl RunDir {
             return Err(file_err(&path, "not a run directory (no config.toml)"));
         }
         let file = path.display().to_string();
-        let text = read_text(&path).map_err(|e| file_err(&path, e.to_string()))?;
+        let text = read_text(&path)?;
         // the format first, so that another version's run gets that message, not a field error
         #[derive(Deserialize)]
         struct Format {
@@ -209,14 +222,8 @@ impl RunDir {
                 ),
             ));
         }
-        let config: TrainConfig = parse_toml(&text, &file).map_err(|e| LearnError::File {
-            file: file.clone(),
-            rule: e.to_string(),
-        })?;
-        config.validate(&file).map_err(|e| LearnError::File {
-            file: file.clone(),
-            rule: e.to_string(),
-        })?;
+        let config: TrainConfig = parse_toml(&text, &file)?;
+        config.validate(&file)?;
         Ok((run, config))
     }
 
@@ -266,14 +273,58 @@ impl RunDir {
         Ok(Some(index))
     }
 
-    /// The policy in checkpoint file `name`.
-    fn read_checkpoint_weights(&self, name: &str) -> Result<PolicyWeights, LearnError> {
-        let path = self.checkpoint_dir().join(name);
+    /// A file named by a checkpoint index: a plain name inside `checkpoint/` (an index that
+    /// names a path elsewhere is refused).
+    fn checkpoint_file(&self, index: &str, name: &str) -> Result<PathBuf, LearnError> {
+        let plain = !name.is_empty()
+            && name != "."
+            && name != ".."
+            && !name.contains(['/', '\\'])
+            && Path::new(name).is_relative();
+        if !plain {
+            return Err(file_err(
+                &self.checkpoint_dir().join(index),
+                format!(
+                    "names `{name}`: a checkpoint file must be a plain file name in checkpoint/"
+                ),
+            ));
+        }
+        Ok(self.checkpoint_dir().join(name))
+    }
+
+    /// The Adam state in the file an index names, checked to decode.
+    fn read_optimizer(&self, index: &str, name: &str) -> Result<Vec<u8>, LearnError> {
+        let path = self.checkpoint_file(index, name)?;
+        let bytes = read(&path)?;
+        crate::net::check_adam_bytes(&bytes)
+            .map_err(|e| file_err(&path, format!("not an optimizer state: {e}")))?;
+        Ok(bytes)
+    }
+
+    /// The policy in the checkpoint file an index names.
+    fn read_checkpoint_weights(
+        &self,
+        index: &str,
+        name: &str,
+    ) -> Result<PolicyWeights, LearnError> {
+        let path = self.checkpoint_file(index, name)?;
         Ok(PolicyWeights::from_safetensors(
             &read(&path)?,
             &path.display().to_string(),
             None,
         )?)
+    }
+
+    /// `checkpoint/`, created if it is missing (a resumed run checks this before it trains).
+    pub fn ensure_checkpoint_dir(&self) -> Result<PathBuf, LearnError> {
+        let dir = self.checkpoint_dir();
+        std::fs::create_dir_all(&dir).map_err(|e| file_err(&dir, format!("cannot create: {e}")))?;
+        Ok(dir)
+    }
+
+    /// Whether Phase 1 has checkpointed an iteration here.
+    pub fn has_phase1(&self) -> bool {
+        self.checkpoint_dir().join("phase1.json").exists()
     }
 
     /// Whether Phase 2 has checkpointed an iteration here.
@@ -341,10 +392,9 @@ impl CheckpointStore for RunDir {
         let Some(index) = self.read_index::<CheckpointIndex>("phase1.json", |i| i.format)? else {
             return Ok(None);
         };
-        let dir = self.checkpoint_dir();
-        let weights = self.read_checkpoint_weights(&index.weights)?;
-        let optimizer = read(&dir.join(&index.optimizer))?;
-        let dpath = dir.join(&index.data);
+        let weights = self.read_checkpoint_weights("phase1.json", &index.weights)?;
+        let optimizer = self.read_optimizer("phase1.json", &index.optimizer)?;
+        let dpath = self.checkpoint_file("phase1.json", &index.data)?;
         let data =
             Dataset::read(&mut read(&dpath)?.as_slice()).map_err(|rule| file_err(&dpath, rule))?;
         let metrics = self.read_metrics(1, index.iteration)?;
@@ -358,7 +408,7 @@ impl CheckpointStore for RunDir {
     }
 
     fn save(&mut self, c: &Checkpoint) -> Result<(), LearnError> {
-        let dir = self.checkpoint_dir();
+        let dir = self.ensure_checkpoint_dir()?;
         let stem = format!("phase1-{}", c.iteration);
         let index = CheckpointIndex {
             format: RUN_FORMAT,
@@ -393,12 +443,11 @@ impl Phase2Store for RunDir {
         let Some(index) = self.read_index::<Phase2Index>("phase2.json", |i| i.format)? else {
             return Ok(None);
         };
-        let dir = self.checkpoint_dir();
-        let weights = self.read_checkpoint_weights(&index.weights)?;
-        let optimizer = read(&dir.join(&index.optimizer))?;
+        let weights = self.read_checkpoint_weights("phase2.json", &index.weights)?;
+        let optimizer = self.read_optimizer("phase2.json", &index.optimizer)?;
         let mut data: Option<Rollouts> = None;
         for name in &index.data {
-            let path = dir.join(name);
+            let path = self.checkpoint_file("phase2.json", name)?;
             let part = Rollouts::from_bytes(&read(&path)?).map_err(|rule| file_err(&path, rule))?;
             match &mut data {
                 None => data = Some(part),
@@ -421,7 +470,7 @@ impl Phase2Store for RunDir {
     }
 
     fn save_phase2(&mut self, c: &Phase2Checkpoint) -> Result<(), LearnError> {
-        let dir = self.checkpoint_dir();
+        let dir = self.ensure_checkpoint_dir()?;
         let stem = format!("phase2-{}", c.iteration);
         let data: Vec<String> = (0..=c.iteration)
             .map(|k| format!("phase2-data-{k}.bin"))

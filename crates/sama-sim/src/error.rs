@@ -60,6 +60,19 @@ impl ConfigError {
             rule: rule.into(),
         }
     }
+
+    /// The same error with the field named inside `section` of a larger file (`horizon` of an
+    /// expert config is `expert.horizon` in a training config).
+    pub fn in_section(self, section: &str) -> Self {
+        match self {
+            ConfigError::Invalid { file, field, rule } => ConfigError::Invalid {
+                file,
+                field: format!("{section}.{field}"),
+                rule,
+            },
+            e => e,
+        }
+    }
 }
 
 /// Reads a file to a string, naming the file in the error.
@@ -99,4 +112,25 @@ pub(crate) fn check_finite(file: &str, field: &str, v: f64) -> Result<(), Config
             format!("must be finite, got {v}"),
         ))
     }
+}
+
+/// serde `deserialize_with` for a fixed-length array field: exactly `N` entries. serde's own
+/// array impl reads the first `N` and, under the `toml` crate, ignores the rest, so
+/// `mass = [1.0, 1.3, 1.6]` would silently become `[1.0, 1.3]`.
+pub fn exact_array<'de, D, T, const N: usize>(d: D) -> Result<[T; N], D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    use serde::Deserialize;
+    struct Entries(usize);
+    impl serde::de::Expected for Entries {
+        fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            write!(f, "an array of {} numbers", self.0)
+        }
+    }
+    let v = Vec::<T>::deserialize(d)?;
+    let len = v.len();
+    v.try_into()
+        .map_err(|_| serde::de::Error::invalid_length(len, &Entries(N)))
 }

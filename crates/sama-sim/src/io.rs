@@ -10,6 +10,7 @@ pub fn atomic_write(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), String> {
+    check_target(path)?;
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
@@ -23,4 +24,31 @@ pub fn atomic_write(
     drop(w);
     std::fs::rename(&tmp, path)
         .map_err(|e| format!("{}: cannot rename into place: {e}", path.display()))
+}
+
+/// Whether [`atomic_write`] may write `path`: it must be a regular file or not exist yet (the
+/// rename would replace a device such as `/dev/null`, and cannot replace a directory), in a
+/// directory that exists. Commands call it before long work, so a bad `--out` fails at once.
+pub fn check_target(path: &Path) -> Result<(), String> {
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => {
+            return Err(format!(
+                "{}: exists and is not a regular file (an output is written to a new file and renamed over it)",
+                path.display()
+            ))
+        }
+        _ => {}
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        return Err(format!(
+            "{}: the directory {} does not exist",
+            path.display(),
+            parent.display()
+        ));
+    }
+    Ok(())
 }

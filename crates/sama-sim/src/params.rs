@@ -164,30 +164,43 @@ impl EnvParams {
 #[serde(deny_unknown_fields)]
 pub struct ParamRanges {
     /// Mass [kg].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub mass: [f64; 2],
     /// J_x [kg m²].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub jx: [f64; 2],
     /// J_y [kg m²].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub jy: [f64; 2],
     /// J_z [kg m²].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub jz: [f64; 2],
     /// c_dv [N s/m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub cdv: [f64; 2],
     /// c_dω [N m s/rad].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub cdw: [f64; 2],
     /// Arm length [m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub arm: [f64; 2],
     /// f_ext x_W [N].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub fext_x: [f64; 2],
     /// f_ext y_W [N].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub fext_y: [f64; 2],
     /// f_ext z_W [N].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub fext_z: [f64; 2],
     /// τ_ext x_B [N m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub text_x: [f64; 2],
     /// τ_ext y_B [N m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub text_y: [f64; 2],
     /// τ_ext z_B [N m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub text_z: [f64; 2],
 }
 

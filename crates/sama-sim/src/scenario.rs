@@ -71,6 +71,7 @@ pub struct Region {
     #[serde(default)]
     pub description: String,
     /// Normal n of the half-space, world frame (need not be unit).
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub normal: [f64; 3],
     /// Offset [m]: the region holds the positions with n · p <= offset.
     pub offset_m: f64,

@@ -225,6 +225,11 @@ pub struct SampledTrajectory {
     v: Vec<Vector3<f64>>,
 }
 
+/// The shortest trajectory file [s]: one 2 ms control step.
+pub const MIN_DURATION_S: f64 = 0.002;
+/// The longest trajectory file [s]: an hour, 1.8 M control steps.
+pub const MAX_DURATION_S: f64 = 3600.0;
+
 impl SampledTrajectory {
     /// Reads `t,px,py,pz[,vx,vy,vz]` with a header row.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
@@ -250,6 +255,23 @@ impl SampledTrajectory {
                 message: e.to_string(),
             })?
             .clone();
+        let known = ["t", "px", "py", "pz", "vx", "vy", "vz"];
+        for (i, h) in headers.iter().enumerate() {
+            if !known.contains(&h) {
+                return Err(ConfigError::invalid(
+                    file,
+                    "header",
+                    format!("unknown column `{h}`: the columns are t,px,py,pz[,vx,vy,vz]"),
+                ));
+            }
+            if headers.iter().take(i).any(|g| g == h) {
+                return Err(ConfigError::invalid(
+                    file,
+                    "header",
+                    format!("column `{h}` appears twice"),
+                ));
+            }
+        }
         let col = |name: &str| headers.iter().position(|h| h == name);
         let required = ["t", "px", "py", "pz"];
         let mut idx = [0usize; 4];
@@ -340,6 +362,17 @@ impl SampledTrajectory {
                 file,
                 "rows",
                 format!("needs at least 2 samples, got {}", t.len()),
+            ));
+        }
+        let end = t[t.len() - 1];
+        if !(MIN_DURATION_S..=MAX_DURATION_S).contains(&end) {
+            return Err(ConfigError::invalid(
+                file,
+                "t",
+                format!(
+                    "the last sample must be at {MIN_DURATION_S} s to {MAX_DURATION_S} s \
+                     (one control step to an hour), got {end:e} s"
+                ),
             ));
         }
         if !has_vel {

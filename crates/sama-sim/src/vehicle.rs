@@ -85,8 +85,10 @@ impl RotorThrusts {
 #[serde(deny_unknown_fields)]
 pub struct StateBounds {
     /// Lower corner of the flight space, world frame [m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub position_min_m: [f64; 3],
     /// Upper corner of the flight space, world frame [m].
+    #[serde(deserialize_with = "crate::error::exact_array")]
     pub position_max_m: [f64; 3],
     /// Largest |v| per world axis [m/s]; typical 5.
     pub velocity_max_m_s: f64,
