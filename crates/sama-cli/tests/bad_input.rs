@@ -266,3 +266,30 @@ fn a_training_config_names_its_sections() {
         expect_error(&args, &needles);
     }
 }
+
+#[test]
+fn a_vehicle_that_cannot_hover_and_a_planning_step_below_the_control_step() {
+    let path = vehicle_with("no_hover", ("thrust_max_n = 8.0", "thrust_max_n = 1.0"));
+    expect_error(
+        &["simulate", "--vehicle", &path],
+        &[
+            "vehicle.toml",
+            "field `thrust_max_n`",
+            "N per rotor, outside the rotor limits [0, 1] N",
+        ],
+    );
+    let dir = scratch("dt_plan");
+    let path = dir.join("expert.toml");
+    std::fs::write(&path, "dt_plan_s = 0.001\n").unwrap();
+    let file = path.to_str().unwrap();
+    expect_error(
+        &[
+            "simulate",
+            "--controller",
+            "expert",
+            "--expert-config",
+            file,
+        ],
+        &["expert.toml", "field `dt_plan_s`", "got 0.001"],
+    );
+}

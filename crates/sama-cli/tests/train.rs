@@ -305,17 +305,21 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     let corrupt = root.join("corrupt");
     std::fs::create_dir_all(&corrupt).unwrap();
     std::fs::copy(straight.join("config.toml"), corrupt.join("config.toml")).unwrap();
-    std::fs::write(corrupt.join("weights.safetensors"), &a[..a.len() / 3]).unwrap();
-    bad(
-        &[
-            "simulate",
-            "--controller",
-            "sama-true-z",
-            "--run",
-            corrupt.to_str().unwrap(),
-        ],
-        &["weights.safetensors", "data offsets outside the file"],
-    );
+    // a truncated file, and a NaN in the first tensor of the data section
+    let header = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
+    let mut nan = a.clone();
+    nan[8 + header..12 + header].copy_from_slice(&f32::NAN.to_le_bytes());
+    for (bytes, rule) in [
+        (&a[..a.len() / 3], "data offsets outside the file"),
+        (&nan[..], "holds a NaN or an infinity"),
+    ] {
+        std::fs::write(corrupt.join("weights.safetensors"), bytes).unwrap();
+        let run = corrupt.to_str().unwrap();
+        bad(
+            &["simulate", "--controller", "sama-true-z", "--run", run],
+            &["weights.safetensors", rule],
+        );
+    }
     bad(
         &[
             "simulate",

@@ -157,8 +157,15 @@ impl RtmpcConfig {
                 format!("must be in 2..={WINDOW_LEN_MAX}, got {}", self.horizon),
             );
         }
-        if !(self.dt_plan_s > 0.0 && self.dt_plan_s.is_finite()) {
-            return bad("dt_plan_s", format!("must be > 0, got {}", self.dt_plan_s));
+        if !(DT_PLAN_MIN_S..=DT_PLAN_MAX_S).contains(&self.dt_plan_s) {
+            return bad(
+                "dt_plan_s",
+                format!(
+                    "must be in [{DT_PLAN_MIN_S}, {DT_PLAN_MAX_S}] s (one control step to a \
+                     second per planning step), got {}",
+                    self.dt_plan_s
+                ),
+            );
         }
         if !(0.0..=1.0).contains(&self.disturbance_fraction) {
             return bad(
@@ -210,6 +217,10 @@ impl RtmpcConfig {
 /// more every step fell back to Clarabel, minutes per episode.
 const WEIGHT_MAX: f64 = 1e6;
 const WEIGHT_MIN: f64 = 1e-6;
+
+/// The planning step's range [s]: at least the 2 ms control step the plan is flown at.
+const DT_PLAN_MIN_S: f64 = sama_sim::episode::DT_S;
+const DT_PLAN_MAX_S: f64 = 1.0;
 
 /// Most closed-loop steps of the Monte-Carlo tube (rollouts × steps; 16 000 by default; its
 /// draws take 48 bytes a step).

@@ -386,6 +386,25 @@ pub fn final_eval_seeds(n: usize) -> Vec<u64> {
 const INIT_STREAM: u64 = 0x696e_6974; // "init"
 const SHUFFLE_STREAM: u64 = 0x7368_7566_0000_0000; // "shuf"
 
+/// A checkpoint of `section` that has done `done` of what the config counts as `last` (both
+/// iteration indices in Phase 1, both counts in Phase 2) can go on only if `done ≤ last`.
+pub(crate) fn check_resume_iterations(
+    done: usize,
+    last: usize,
+    section: &str,
+) -> Result<(), LearnError> {
+    if done > last {
+        return Err(LearnError::File {
+            file: format!("{section} checkpoint"),
+            rule: format!(
+                "{section}.iterations: the checkpoint has run past the config's last iteration \
+                 ({done} against {last}); raise {section}.iterations or train afresh"
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Runs (or resumes) Phase 1. `eval_scenario` is where the per-iteration evaluation flies
 /// (the training environment).
 pub fn run_phase1(
@@ -398,28 +417,39 @@ pub fn run_phase1(
 ) -> Result<Phase1Outcome, LearnError> {
     let n_act = setup.vehicle.rotor_count();
     let method = cfg.method;
-    let (mut weights, mut trainer, mut data, mut metrics, first) =
-        match store.load()? {
-            Some(cp) => {
-                let trainer = Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer)
-                    .map_err(|rule| LearnError::File {
+    let (mut weights, mut trainer, mut data, mut metrics, first) = match store.load()? {
+        Some(cp) => {
+            if cp.weights.method != method.to_string() {
+                return Err(LearnError::File {
+                        file: "phase1 checkpoint".into(),
+                        rule: format!(
+                            "phase1.method: the checkpoint was trained with {}, the config asks for {method}",
+                            cp.weights.method
+                        ),
+                    });
+            }
+            check_resume_iterations(cp.iteration, cfg.iterations, "phase1")?;
+            let trainer =
+                Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer).map_err(|rule| {
+                    LearnError::File {
                         file: "checkpoint optimizer state".into(),
                         rule,
-                    })?;
-                (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
-            }
-            None => {
-                let mut rng = seeded_rng(seed, INIT_STREAM);
-                let w = PolicyWeights::init(
-                    &cfg.architecture(n_act),
-                    cfg.ref_frame,
-                    &method.to_string(),
-                    &mut rng,
-                );
-                let t = Trainer::new(&w, cfg.learning_rate);
-                (w, t, Dataset::new(n_act), Vec::new(), 0)
-            }
-        };
+                    }
+                })?;
+            (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
+        }
+        None => {
+            let mut rng = seeded_rng(seed, INIT_STREAM);
+            let w = PolicyWeights::init(
+                &cfg.architecture(n_act),
+                cfg.ref_frame,
+                &method.to_string(),
+                &mut rng,
+            );
+            let t = Trainer::new(&w, cfg.learning_rate);
+            (w, t, Dataset::new(n_act), Vec::new(), 0)
+        }
+    };
     let seeds = eval_seeds(cfg.eval_episodes);
     for it in first..=cfg.iterations {
         let t0 = Instant::now();

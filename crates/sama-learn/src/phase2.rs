@@ -423,13 +423,19 @@ pub struct AdaptationSummary {
 /// Summary of evaluation rollouts.
 pub fn summarize(results: &[RolloutResult]) -> AdaptationSummary {
     let summaries: Vec<EpisodeSummary> = results.iter().map(|r| r.summary).collect();
-    let n = results.len().max(1) as f64;
-    let (mut pooled, mut per_dim) = (0.0, 0.0);
-    for r in results {
-        let (p, d) = latent_r2(&r.data.z, &r.z_hat, N_LATENT);
-        pooled += p / n;
-        per_dim += d / n;
-    }
+    // the mean over the episodes in which R² is defined (NaN if it is in none)
+    let r2: Vec<(f64, f64)> = results
+        .iter()
+        .map(|r| latent_r2(&r.data.z, &r.z_hat, N_LATENT))
+        .filter(|(p, _)| p.is_finite())
+        .collect();
+    let n = r2.len() as f64;
+    let (pooled, per_dim) = if r2.is_empty() {
+        (f64::NAN, f64::NAN)
+    } else {
+        r2.iter()
+            .fold((0.0, 0.0), |(a, b), (p, d)| (a + p / n, b + d / n))
+    };
     AdaptationSummary {
         eval: EvalSummary::from_episodes(&summaries),
         latent_r2: pooled,
@@ -531,6 +537,7 @@ pub fn run_phase2(
                 file: "phase-2 checkpoint".into(),
                 rule: "the checkpoint's policy has no phi".into(),
             })?;
+            crate::phase1::check_resume_iterations(cp.iteration + 1, cfg.iterations, "phase2")?;
             // the stored rollouts and phi's first layer are rows of the checkpoint's kind
             if cp.weights.phi_input != cfg.phi_input {
                 return Err(LearnError::File {

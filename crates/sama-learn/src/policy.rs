@@ -296,7 +296,10 @@ impl Controller for SamaController {
 
 /// R² of ẑ against z over the steps of one episode: pooled (1 − Σ_d SS_res,d / Σ_d SS_tot,d,
 /// the fraction of z's variation over the episode that ẑ follows) and the mean over the
-/// dimensions of their own R². `z` and `z_hat` are row-major `[steps, n]`.
+/// dimensions of their own R². `z` and `z_hat` are row-major `[steps, n]`. A dimension in
+/// which z does not vary over the episode (variance ≤ [`R2_MIN_VARIANCE`], e.g. every
+/// dimension in a scenario without switches) has no R² and is left out of both; with none
+/// left both are NaN (undefined, `null` in JSON).
 pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, f64) {
     let steps = z.len() / n.max(1);
     let mut mean = vec![0.0f64; n];
@@ -312,7 +315,19 @@ pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, f64) {
             tot[d] += (r[d] as f64 - mean[d]).powi(2);
         }
     }
-    let pooled = 1.0 - res.iter().sum::<f64>() / tot.iter().sum::<f64>();
-    let per_dim = res.iter().zip(&tot).map(|(r, t)| 1.0 - r / t).sum::<f64>() / n as f64;
-    (pooled, per_dim)
+    let varies: Vec<usize> = (0..n)
+        .filter(|&d| tot[d] > R2_MIN_VARIANCE * steps as f64)
+        .collect();
+    if varies.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let (sr, st) = varies
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &d| (a + res[d], b + tot[d]));
+    let per_dim = varies.iter().map(|&d| 1.0 - res[d] / tot[d]).sum::<f64>() / varies.len() as f64;
+    (1.0 - sr / st, per_dim)
 }
+
+/// Variance of a latent dimension over an episode below which [`latent_r2`] counts it as
+/// constant (z is O(1); an f32 constant read back through its f64 mean varies by ~1e-14).
+pub const R2_MIN_VARIANCE: f64 = 1e-10;

@@ -188,4 +188,11 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
             (b.loss, b.samples, b.eval_ape_m)
         );
     }
+    // the checkpoint now holds 3 iterations: a config of 2 would silently return 3
+    let fewer = Phase2Config {
+        iterations: 2,
+        ..small()
+    };
+    let err = run_phase2(&setup, &fewer, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    assert!(err.to_string().contains("phase2.iterations"), "{err}");
 }

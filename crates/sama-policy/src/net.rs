@@ -267,11 +267,20 @@ impl Layout {
             }
             let n: usize = shape.iter().product();
             let (start, end) = e.offsets;
-            if end > data_len || end - start != 4 * n {
+            if end < start || end > data_len || end - start != 4 * n {
                 return Err(err(
                     "data offsets outside the file or of the wrong length",
                     name,
                 ));
+            }
+            let values = &bytes[header_end + start..header_end + end];
+            if values
+                .as_chunks::<4>()
+                .0
+                .iter()
+                .any(|b| !f32::from_le_bytes(*b).is_finite())
+            {
+                return Err(err("holds a NaN or an infinity", name));
             }
             Ok(Some(F32s(start)))
         };

@@ -226,7 +226,7 @@ pub struct SampledTrajectory {
 }
 
 /// The shortest trajectory file [s]: one 2 ms control step.
-pub const MIN_DURATION_S: f64 = 0.002;
+pub const MIN_DURATION_S: f64 = crate::episode::DT_S;
 /// The longest trajectory file [s]: an hour, 1.8 M control steps.
 pub const MAX_DURATION_S: f64 = 3600.0;
 

@@ -322,6 +322,21 @@ impl Vehicle {
         config.state_bounds.validate(file)?;
         config.params.train.validate(file, "params.train.")?;
         config.params.test.validate(file, "params.test.")?;
+        // the nominal vehicle (the train ranges' midpoint) must be able to hover: equal rotor
+        // thrusts m g / n inside the limits
+        let m = 0.5 * (config.params.train.mass[0] + config.params.train.mass[1]);
+        let hover = m * crate::GRAVITY / n as f64;
+        if !(config.thrust_min_n..=config.thrust_max_n).contains(&hover) {
+            return Err(ConfigError::invalid(
+                file,
+                "thrust_max_n",
+                format!(
+                    "the nominal vehicle ({m} kg, the middle of params.train.mass) hovers at \
+                     {hover:.3} N per rotor, outside the rotor limits [{}, {}] N",
+                    config.thrust_min_n, config.thrust_max_n
+                ),
+            ));
+        }
 
         let columns: Vec<[f64; 4]> = config
             .rotors
