@@ -194,11 +194,18 @@ impl Scenario {
                 ));
             }
             check_finite(file, &field("offset_m"), r.offset_m)?;
-            // The overridden entries must still form a physical e: apply the region to a vector
-            // of ones (scales act on a positive nominal, so their sign is what matters).
-            let mut e = [1.0; N_PARAMS];
-            r.apply(&mut e, &[1.0; N_PARAMS]);
-            EnvParams::from_array(e).validate(file, &format!("regions[{k}]."))?;
+            // The overridden entries must still form a physical e: apply each table to a
+            // vector of ones (scales act on a positive nominal, so their sign is what matters);
+            // the rules are per entry, so the tables can be checked one at a time.
+            for (table, values) in [("set", &r.set), ("scale_nominal", &r.scale_nominal)] {
+                let mut e = [1.0; N_PARAMS];
+                for (x, v) in e.iter_mut().zip(values.as_array()) {
+                    if let Some(v) = v {
+                        *x = v;
+                    }
+                }
+                EnvParams::from_array(e).validate(file, &format!("regions[{k}].{table}."))?;
+            }
         }
         Ok(())
     }

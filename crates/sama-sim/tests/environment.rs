@@ -153,7 +153,9 @@ fn scenario_errors_name_the_file_and_field() {
         .unwrap_err()
         .to_string();
     assert!(
-        err.contains("z.toml") && err.contains("regions[0].mass") && err.contains("> 0"),
+        err.contains("z.toml")
+            && err.contains("regions[0].scale_nominal.mass")
+            && err.contains("> 0"),
         "{err}"
     );
     let err = Scenario::resolve("windy").unwrap_err().to_string();
