@@ -112,7 +112,10 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
             z.extend(l.z.iter().map(|v| *v as f32));
             z_hat.extend(l.z_hat.iter().map(|v| *v as f32));
         }
-        r2 = Some(latent_r2(&z, &z_hat, N_LATENT));
+        r2 = latent_r2(&z, &z_hat, N_LATENT);
+        if r2.is_none() {
+            eprintln!("ẑ against z = mu(e): no R², z does not vary in this episode");
+        }
     }
 
     if let Some(path) = &args.out {

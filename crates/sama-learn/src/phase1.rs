@@ -417,39 +417,40 @@ pub fn run_phase1(
 ) -> Result<Phase1Outcome, LearnError> {
     let n_act = setup.vehicle.rotor_count();
     let method = cfg.method;
-    let (mut weights, mut trainer, mut data, mut metrics, first) = match store.load()? {
-        Some(cp) => {
-            if cp.weights.method != method.to_string() {
-                return Err(LearnError::File {
+    let (mut weights, mut trainer, mut data, mut metrics, first) =
+        match store.load()? {
+            Some(cp) => {
+                if cp.weights.method != method.to_string() {
+                    let rule = format!(
+                        "phase1.method: the checkpoint was trained with {}, the config asks for \
+                     {method}",
+                        cp.weights.method
+                    );
+                    return Err(LearnError::File {
                         file: "phase1 checkpoint".into(),
-                        rule: format!(
-                            "phase1.method: the checkpoint was trained with {}, the config asks for {method}",
-                            cp.weights.method
-                        ),
+                        rule,
                     });
-            }
-            check_resume_iterations(cp.iteration, cfg.iterations, "phase1")?;
-            let trainer =
-                Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer).map_err(|rule| {
-                    LearnError::File {
+                }
+                check_resume_iterations(cp.iteration, cfg.iterations, "phase1")?;
+                let trainer = Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer)
+                    .map_err(|rule| LearnError::File {
                         file: "checkpoint optimizer state".into(),
                         rule,
-                    }
-                })?;
-            (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
-        }
-        None => {
-            let mut rng = seeded_rng(seed, INIT_STREAM);
-            let w = PolicyWeights::init(
-                &cfg.architecture(n_act),
-                cfg.ref_frame,
-                &method.to_string(),
-                &mut rng,
-            );
-            let t = Trainer::new(&w, cfg.learning_rate);
-            (w, t, Dataset::new(n_act), Vec::new(), 0)
-        }
-    };
+                    })?;
+                (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
+            }
+            None => {
+                let mut rng = seeded_rng(seed, INIT_STREAM);
+                let w = PolicyWeights::init(
+                    &cfg.architecture(n_act),
+                    cfg.ref_frame,
+                    &method.to_string(),
+                    &mut rng,
+                );
+                let t = Trainer::new(&w, cfg.learning_rate);
+                (w, t, Dataset::new(n_act), Vec::new(), 0)
+            }
+        };
     let seeds = eval_seeds(cfg.eval_episodes);
     for it in first..=cfg.iterations {
         let t0 = Instant::now();

@@ -423,11 +423,10 @@ pub struct AdaptationSummary {
 /// Summary of evaluation rollouts.
 pub fn summarize(results: &[RolloutResult]) -> AdaptationSummary {
     let summaries: Vec<EpisodeSummary> = results.iter().map(|r| r.summary).collect();
-    // the mean over the episodes in which R² is defined (NaN if it is in none)
+    // the mean over the episodes that have an R² (NaN if none has: z never varied)
     let r2: Vec<(f64, f64)> = results
         .iter()
-        .map(|r| latent_r2(&r.data.z, &r.z_hat, N_LATENT))
-        .filter(|(p, _)| p.is_finite())
+        .filter_map(|r| latent_r2(&r.data.z, &r.z_hat, N_LATENT))
         .collect();
     let n = r2.len() as f64;
     let (pooled, per_dim) = if r2.is_empty() {

@@ -299,8 +299,8 @@ impl Controller for SamaController {
 /// dimensions of their own R². `z` and `z_hat` are row-major `[steps, n]`. A dimension in
 /// which z does not vary over the episode (variance ≤ [`R2_MIN_VARIANCE`], e.g. every
 /// dimension in a scenario without switches) has no R² and is left out of both; with none
-/// left both are NaN (undefined, `null` in JSON).
-pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, f64) {
+/// left there is no R² (None).
+pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> Option<(f64, f64)> {
     let steps = z.len() / n.max(1);
     let mut mean = vec![0.0f64; n];
     for r in z.chunks_exact(n) {
@@ -319,13 +319,13 @@ pub fn latent_r2(z: &[f32], z_hat: &[f32], n: usize) -> (f64, f64) {
         .filter(|&d| tot[d] > R2_MIN_VARIANCE * steps as f64)
         .collect();
     if varies.is_empty() {
-        return (f64::NAN, f64::NAN);
+        return None;
     }
     let (sr, st) = varies
         .iter()
         .fold((0.0, 0.0), |(a, b), &d| (a + res[d], b + tot[d]));
     let per_dim = varies.iter().map(|&d| 1.0 - res[d] / tot[d]).sum::<f64>() / varies.len() as f64;
-    (1.0 - sr / st, per_dim)
+    Some((1.0 - sr / st, per_dim))
 }
 
 /// Variance of a latent dimension over an episode below which [`latent_r2`] counts it as

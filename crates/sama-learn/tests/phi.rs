@@ -1,7 +1,7 @@
 //! phi three ways: burn's stride-4 network on whole windows (the paper's, as PyTorch computes
 //! it), the dilated chunk form training uses, and `sama-policy`'s incremental form that flies,
-//! for both history rows (`pairs`, `pairs+force`); and the residual force of `pairs+force`
-//! against the simulator.
+//! for both history rows (`pairs`, `pairs+force`); the residual force of `pairs+force`
+//! against the simulator; and the R² that scores ẑ.
 
 use burn::tensor::{Tensor, TensorData};
 use rand::RngCore;
@@ -281,5 +281,31 @@ fn unknown_phi_input_is_refused() {
     assert!(
         msg.contains("w.safetensors") && msg.contains("phi_input"),
         "{msg}"
+    );
+}
+
+#[test]
+fn latent_r2_leaves_out_dimensions_in_which_z_is_constant() {
+    use sama_learn::policy::latent_r2;
+    let steps = 100;
+    // z constant everywhere: no R² (it used to be 1 − x/1e-25)
+    let z = vec![0.7f32; steps * 2];
+    assert_eq!(latent_r2(&z, &vec![0.0; steps * 2], 2), None);
+    // dimension 0 varies and ẑ follows it; dimension 1 is constant and ẑ is off there
+    let mut z = Vec::new();
+    let mut z_hat = Vec::new();
+    for k in 0..steps {
+        let v = (k as f32 * 0.1).sin();
+        z.extend([v, 0.7]);
+        z_hat.extend([v, -3.0]);
+    }
+    assert_eq!(latent_r2(&z, &z_hat, 2), Some((1.0, 1.0)));
+    // ẑ at z's mean in dimension 0: R² 0
+    let mean = z.iter().step_by(2).map(|v| *v as f64).sum::<f64>() / steps as f64;
+    let flat: Vec<f32> = (0..steps).flat_map(|_| [mean as f32, 0.7]).collect();
+    let (pooled, per_dim) = latent_r2(&z, &flat, 2).unwrap();
+    assert!(
+        pooled.abs() < 1e-6 && per_dim.abs() < 1e-6,
+        "{pooled} {per_dim}"
     );
 }
