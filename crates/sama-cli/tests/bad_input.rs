@@ -268,7 +268,7 @@ fn a_training_config_names_its_sections() {
 }
 
 #[test]
-fn a_vehicle_that_cannot_hover_and_a_planning_step_below_the_control_step() {
+fn a_vehicle_that_cannot_hover_an_arm_angle_and_a_planning_step_out_of_range() {
     let path = vehicle_with("no_hover", ("thrust_max_n = 8.0", "thrust_max_n = 1.0"));
     expect_error(
         &["simulate", "--vehicle", &path],
@@ -277,6 +277,11 @@ fn a_vehicle_that_cannot_hover_and_a_planning_step_below_the_control_step() {
             "field `thrust_max_n`",
             "N per rotor, outside the rotor limits [0, 1] N",
         ],
+    );
+    let path = vehicle_with("angle", ("angle_deg = 60.0", "angle_deg = 1e300"));
+    expect_error(
+        &["simulate", "--vehicle", &path],
+        &["vehicle.toml", "field `rotors[1].angle_deg`", "[-360, 360]"],
     );
     let dir = scratch("dt_plan");
     let path = dir.join("expert.toml");

@@ -410,4 +410,11 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     index["weights"] = "/etc/passwd".into();
     std::fs::write(dir.join("checkpoint/phase2.json"), index.to_string()).unwrap();
     bad_resume(&dir, &["phase2.json", "`/etc/passwd`", "plain file name"]);
+    let (dir, mut index) = copy_run("short-index");
+    index["data"] = serde_json::json!([]);
+    std::fs::write(dir.join("checkpoint/phase2.json"), index.to_string()).unwrap();
+    bad_resume(
+        &dir,
+        &["phase2.json", "field `data`", "lists 0 rollout files"],
+    );
 }

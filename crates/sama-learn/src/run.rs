@@ -445,6 +445,16 @@ impl Phase2Store for RunDir {
         };
         let weights = self.read_checkpoint_weights("phase2.json", &index.weights)?;
         let optimizer = self.read_optimizer("phase2.json", &index.optimizer)?;
+        if index.data.len() != index.iteration + 1 {
+            return Err(file_err(
+                &self.checkpoint_dir().join("phase2.json"),
+                format!(
+                    "field `data`: lists {} rollout files, iterations 0…{} need one each",
+                    index.data.len(),
+                    index.iteration
+                ),
+            ));
+        }
         let mut data: Option<Rollouts> = None;
         for name in &index.data {
             let path = self.checkpoint_file("phase2.json", name)?;

@@ -310,7 +310,13 @@ impl Vehicle {
             ));
         }
         for (i, r) in config.rotors.iter().enumerate() {
-            check_finite(file, &format!("rotors[{i}].angle_deg"), r.angle_deg)?;
+            if !(-360.0..=360.0).contains(&r.angle_deg) {
+                return Err(ConfigError::invalid(
+                    file,
+                    format!("rotors[{i}].angle_deg"),
+                    format!("must be in [-360, 360], got {}", r.angle_deg),
+                ));
+            }
             if r.spin != 1 && r.spin != -1 {
                 return Err(ConfigError::invalid(
                     file,
