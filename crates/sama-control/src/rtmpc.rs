@@ -100,7 +100,7 @@ impl Default for RtmpcConfig {
             tube_rollouts: 16,
             tube_steps: 1000,
             tube_seed: 0,
-            torque_share: [0.3, 0.3, 0.1],
+            torque_share: [0.4, 0.4, 0.15],
             tightening_cap: 0.3,
             resolve_every: 1,
         }
