@@ -12,6 +12,11 @@ pub use sama_policy::{PhiInput, RefFrame, N_ENV, N_OBS, N_REF, N_STATE};
 
 // sama-policy has no dependencies, so it states the sizes itself; they must be the simulator's
 const _: () = assert!(N_ENV == N_PARAMS && sama_policy::WINDOW_LEN == WINDOW_LEN);
+// and so are the residual force's step and gravity (`PhiInput::PairsForce`)
+const _: () = assert!(
+    sama_policy::PHI_DT_S == sama_sim::DT_S as f32
+        && sama_policy::GRAVITY_M_S2 == sama_sim::GRAVITY as f32
+);
 
 /// A `sama-policy` enum (no serde there: it is `no_std` without dependencies) read from its
 /// name in a config file by `parse`; the error names `key` and the `expected` names.

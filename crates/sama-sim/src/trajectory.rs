@@ -225,6 +225,10 @@ pub struct SampledTrajectory {
     v: Vec<Vector3<f64>>,
 }
 
+/// The columns a trajectory CSV must have, and the velocity columns it may have (all or none).
+const REQUIRED: [&str; 4] = ["t", "px", "py", "pz"];
+const VELOCITY: [&str; 3] = ["vx", "vy", "vz"];
+
 /// The shortest trajectory file [s]: one 2 ms control step.
 pub const MIN_DURATION_S: f64 = crate::episode::DT_S;
 /// The longest trajectory file [s]: an hour, 1.8 M control steps.
@@ -255,9 +259,8 @@ impl SampledTrajectory {
                 message: e.to_string(),
             })?
             .clone();
-        let known = ["t", "px", "py", "pz", "vx", "vy", "vz"];
         for (i, h) in headers.iter().enumerate() {
-            if !known.contains(&h) {
+            if !REQUIRED.contains(&h) && !VELOCITY.contains(&h) {
                 return Err(ConfigError::invalid(
                     file,
                     "header",
@@ -273,9 +276,8 @@ impl SampledTrajectory {
             }
         }
         let col = |name: &str| headers.iter().position(|h| h == name);
-        let required = ["t", "px", "py", "pz"];
         let mut idx = [0usize; 4];
-        for (k, name) in required.iter().enumerate() {
+        for (k, name) in REQUIRED.iter().enumerate() {
             idx[k] = col(name).ok_or_else(|| {
                 ConfigError::invalid(
                     file,
@@ -287,7 +289,7 @@ impl SampledTrajectory {
                 )
             })?;
         }
-        let vel: Vec<Option<usize>> = ["vx", "vy", "vz"].iter().map(|n| col(n)).collect();
+        let vel: Vec<Option<usize>> = VELOCITY.iter().map(|n| col(n)).collect();
         let has_vel = match vel.iter().filter(|v| v.is_some()).count() {
             0 => false,
             3 => true,

@@ -328,9 +328,9 @@ impl Vehicle {
         config.state_bounds.validate(file)?;
         config.params.train.validate(file, "params.train.")?;
         config.params.test.validate(file, "params.test.")?;
-        // the nominal vehicle (the train ranges' midpoint) must be able to hover: equal rotor
-        // thrusts m g / n inside the limits
-        let m = 0.5 * (config.params.train.mass[0] + config.params.train.mass[1]);
+        // the nominal vehicle (`nominal_params`: the train ranges' midpoint) must be able to
+        // hover: equal rotor thrusts m g / n inside the limits
+        let m = config.params.train.midpoint().mass;
         let hover = m * crate::GRAVITY / n as f64;
         if !(config.thrust_min_n..=config.thrust_max_n).contains(&hover) {
             return Err(ConfigError::invalid(
