@@ -199,7 +199,7 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         let path = PathBuf::from(&args.params);
         let file = path.display().to_string();
         let e: EnvParams = parse_toml(&read_text(&path)?, &file)?;
-        e.validate(&file, "")?;
+        e.validate_magnitudes(&file, "")?;
         e
     };
     let expert = load_expert_config(args.expert_config.as_deref())?;

@@ -61,6 +61,25 @@ fn negative_mass_in_a_vehicle_file() {
 }
 
 #[test]
+fn implausible_magnitudes_in_a_vehicle_file() {
+    // 1e-300 kg passed the sign rule and ended in a DARE that did not converge, naming no file
+    let path = vehicle_with("tiny_mass", ("mass = [1.0, 1.6]", "mass = [1e-300, 1.6]"));
+    expect_error(
+        &["simulate", "--controller", "lqr", "--vehicle", &path],
+        &[
+            "vehicle.toml",
+            "params.train.mass",
+            "must be in [1e-3, 1e4] kg, got 1e-300",
+        ],
+    );
+    let path = vehicle_with("long_arm", ("arm = [0.10, 0.23]", "arm = [0.10, 230.0]"));
+    expect_error(
+        &["simulate", "--vehicle", &path],
+        &["params.test.arm", "must be in [1e-3, 1e2] m, got 2.3e2"],
+    );
+}
+
+#[test]
 fn unknown_field_in_a_vehicle_file() {
     let path = vehicle_with(
         "unknown_field",

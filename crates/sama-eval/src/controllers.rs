@@ -44,7 +44,12 @@ impl Prototype {
         match name {
             "lqr" | "expert" | "rtmpc-do" => {
                 if name == "lqr" {
-                    Lqr::new(vehicle, &LqrWeights::default(), DT_S)?;
+                    Lqr::new(vehicle, &LqrWeights::default(), DT_S).map_err(|error| {
+                        EvalError::Design {
+                            vehicle: vehicle.name().to_string(),
+                            error,
+                        }
+                    })?;
                 }
                 let name = CONTROLLER_NAMES
                     .iter()

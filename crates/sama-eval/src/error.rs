@@ -14,9 +14,18 @@ pub enum EvalError {
     /// A learned controller cannot be built from its file.
     #[error(transparent)]
     Policy(#[from] sama_learn::policy::PolicyError),
-    /// The LQR design failed (the vehicle's hover model is not stabilizable).
-    #[error("LQR design: {0}")]
-    Design(sama_control::DareError),
+    /// The LQR design at a vehicle's nominal e failed (its hover model is not stabilizable).
+    #[error(
+        "vehicle `{vehicle}`: the LQR design at its nominal parameters (the middle of \
+         params.train) failed: {error}"
+    )]
+    Design {
+        /// The vehicle's name.
+        vehicle: String,
+        /// Why the DARE failed (not a `source`: the CLI prints the chain of sources, and
+        /// would say it twice).
+        error: sama_control::DareError,
+    },
     /// A wrong name or a missing argument.
     #[error("{0}")]
     Usage(String),
@@ -28,14 +37,6 @@ pub enum EvalError {
         /// What went wrong.
         rule: String,
     },
-}
-
-// not `#[from]`: that would make the DARE error the source too, and the CLI, which prints the
-// chain of sources, would say it twice
-impl From<sama_control::DareError> for EvalError {
-    fn from(e: sama_control::DareError) -> Self {
-        EvalError::Design(e)
-    }
 }
 
 impl EvalError {

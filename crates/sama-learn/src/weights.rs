@@ -459,6 +459,15 @@ impl PolicyWeights {
                 ),
             ));
         }
+        if let Some(a) = get_meta("activation").filter(|a| a != "relu") {
+            return Err(werr(
+                file,
+                format!(
+                    "metadata `activation` must be relu (the only activation this build \
+                     computes), got `{a}`"
+                ),
+            ));
+        }
         let frame = get_meta("ref_frame").unwrap_or_default();
         let ref_frame = RefFrame::parse(&frame).ok_or_else(|| {
             werr(

@@ -104,6 +104,52 @@ fn safetensors_round_trip_and_bad_files() {
     assert!(err.to_string().contains("architecture"), "{err}");
     let err = PolicyWeights::from_safetensors(b"not a file at all", "junk.bin", None).unwrap_err();
     assert!(err.to_string().contains("junk.bin"), "{err}");
+
+    // edits of the header (same length): both readers refuse them, and say what they found
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap();
+    let edit = |at: usize, from: &str, to: &str| {
+        let k = at + header[at..].find(from).unwrap();
+        let mut b = bytes.clone();
+        b[8 + k..8 + k + from.len()].copy_from_slice(to.as_bytes());
+        b
+    };
+    let tanh = edit(0, "\"activation\":\"relu\"", "\"activation\":\"tanh\"");
+    let err = PolicyWeights::from_safetensors(&tanh, "w.safetensors", None).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("metadata `activation` must be relu"), "{msg}");
+    assert!(msg.ends_with("got `tanh`"), "{msg}");
+    let err = sama_policy::Policy::from_bytes(&tanh[..]).unwrap_err();
+    assert!(
+        err.to_string().starts_with("`activation`: must be relu"),
+        "{err}"
+    );
+    // the second layer of pi takes 46 inputs where the first gives 64
+    let narrow = edit(
+        header.find("\"pi.2.weight\"").unwrap(),
+        "\"shape\":[64,64]",
+        "\"shape\":[64,46]",
+    );
+    // (the safetensors crate checks shapes against the data offsets first)
+    let err = PolicyWeights::from_safetensors(&narrow, "w.safetensors", None).unwrap_err();
+    assert!(err.to_string().starts_with("w.safetensors: "), "{err}");
+    let err = sama_policy::Policy::from_bytes(&narrow[..]).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "`pi.2.weight`: does not take the previous layer's outputs (expected [64, 64], found \
+         [64, 46])"
+    );
+    // a bias of the wrong length
+    let short = edit(
+        header.find("\"pi.0.bias\"").unwrap(),
+        "\"shape\":[64]",
+        "\"shape\":[46]",
+    );
+    let err = sama_policy::Policy::from_bytes(&short[..]).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "`pi.0.bias`: has the wrong shape (expected [64], found [46])"
+    );
 }
 
 #[test]

@@ -12,28 +12,86 @@ pub const MAX_WIDTH: usize = 512;
 /// Layers per network at most.
 const MAX_LAYERS: usize = 4;
 
-/// Why a weights file cannot be used. No allocation: the details are static text, and the
-/// tensor's name where there is one (borrowed from the file).
+/// Why a weights file cannot be used. No allocation: the details are static text, the
+/// tensor's name where there is one (borrowed from the file), and for a tensor of the wrong
+/// shape the shape expected and the one found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PolicyError {
     /// What is wrong.
     pub rule: &'static str,
     /// The tensor or metadata key concerned ("" if none).
     pub name: &'static str,
+    /// (expected, found) where a tensor's shape is wrong.
+    pub shapes: Option<(Shape, Shape)>,
+}
+
+/// A tensor shape of rank ≤ 4 (a dimension of 0 in `dims[..rank]` is shown as `_`: any).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// The dimensions; those past `rank` are unused.
+    pub dims: [usize; 4],
+    /// How many of `dims` count.
+    pub rank: usize,
+}
+
+impl Shape {
+    fn of(dims: &[usize]) -> Self {
+        let mut d = [0; 4];
+        d[..dims.len()].copy_from_slice(dims);
+        Shape {
+            dims: d,
+            rank: dims.len(),
+        }
+    }
+}
+
+impl core::fmt::Display for Shape {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "[")?;
+        for (i, d) in self.dims[..self.rank].iter().enumerate() {
+            let sep = if i > 0 { ", " } else { "" };
+            match d {
+                0 => write!(f, "{sep}_")?,
+                d => write!(f, "{sep}{d}")?,
+            }
+        }
+        write!(f, "]")
+    }
 }
 
 impl core::fmt::Display for PolicyError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         if self.name.is_empty() {
-            write!(f, "{}", self.rule)
+            write!(f, "{}", self.rule)?;
         } else {
-            write!(f, "`{}`: {}", self.name, self.rule)
+            write!(f, "`{}`: {}", self.name, self.rule)?;
         }
+        if let Some((expected, found)) = self.shapes {
+            write!(f, " (expected {expected}, found {found})")?;
+        }
+        Ok(())
     }
 }
 
 fn err(rule: &'static str, name: &'static str) -> PolicyError {
-    PolicyError { rule, name }
+    PolicyError {
+        rule,
+        name,
+        shapes: None,
+    }
+}
+
+/// A shape error: `expected` (0: any size) against `found`.
+fn wrong_shape(
+    rule: &'static str,
+    name: &'static str,
+    expected: &[usize],
+    found: &[usize],
+) -> PolicyError {
+    PolicyError {
+        shapes: Some((Shape::of(expected), Shape::of(found))),
+        ..err(rule, name)
+    }
 }
 
 /// f32 values stored little-endian in the data section: where they start, in bytes.
@@ -219,6 +277,7 @@ impl Layout {
         let data_len = bytes.len() - header_end;
 
         let (mut format, mut version, mut frame, mut phi_input) = ("", "", "", "pairs");
+        let mut activation = "relu";
         visit(header, &mut |item| {
             if let Item::Meta(k, v) = item {
                 match k {
@@ -226,6 +285,7 @@ impl Layout {
                     "version" => version = v,
                     "ref_frame" => frame = v,
                     "phi_input" => phi_input = v,
+                    "activation" => activation = v,
                     _ => {}
                 }
             }
@@ -240,6 +300,12 @@ impl Layout {
         }
         if version != "1" {
             return Err(err("this build reads version 1", "version"));
+        }
+        if activation != "relu" {
+            return Err(err(
+                "must be relu (the only activation this build computes)",
+                "activation",
+            ));
         }
         let ref_frame = RefFrame::parse(frame)
             .ok_or(err("must be heading, relative or absolute", "ref_frame"))?;
@@ -263,7 +329,12 @@ impl Layout {
                 return Err(err("must be F32", name));
             }
             if e.shape[..e.rank] != *shape {
-                return Err(err("has the wrong shape", name));
+                return Err(wrong_shape(
+                    "has the wrong shape",
+                    name,
+                    shape,
+                    &e.shape[..e.rank],
+                ));
             }
             let n: usize = shape.iter().product();
             let (start, end) = e.offsets;
@@ -312,16 +383,23 @@ impl Layout {
                     return Err(err("more layers than this build computes", weights[i]));
                 }
                 if rank != 2 {
-                    return Err(err("must be [out, in]", weights[i]));
+                    return Err(wrong_shape(
+                        "must be [out, in]",
+                        weights[i],
+                        &[0, 0],
+                        &s[..rank],
+                    ));
                 }
                 let (n_out, n_in) = (s[0], s[1]);
                 if n_out > MAX_WIDTH || n_in == 0 || n_out == 0 {
                     return Err(err("is empty or wider than MAX_WIDTH", weights[i]));
                 }
                 if i > 0 && m.layer(i - 1).n_out != n_in {
-                    return Err(err(
+                    return Err(wrong_shape(
                         "does not take the previous layer's outputs",
                         weights[i],
+                        &[n_out, m.layer(i - 1).n_out],
+                        &[n_out, n_in],
                     ));
                 }
                 m.layers[i] = Some(Dense {
@@ -338,16 +416,25 @@ impl Layout {
         let mu = mlp(1)?;
         let n_latent = mu.as_ref().map_or(0, Mlp::n_out);
         if pi.n_in() != N_OBS + n_latent {
-            return Err(err(
-                "must take the 312 observations and the latent",
+            let n_out = pi.layer(0).n_out;
+            return Err(wrong_shape(
+                "must take the 312 observations and the latent of mu",
                 "pi.0.weight",
+                &[n_out, N_OBS + n_latent],
+                &[n_out, pi.n_in()],
             ));
         }
         if pi.n_in() > MAX_WIDTH {
             return Err(err("takes more inputs than MAX_WIDTH", "pi.0.weight"));
         }
-        if mu.as_ref().is_some_and(|mu| mu.n_in() != N_ENV) {
-            return Err(err("must take the 13 entries of e", "mu.0.weight"));
+        if let Some(mu) = mu.as_ref().filter(|mu| mu.n_in() != N_ENV) {
+            let n_out = mu.layer(0).n_out;
+            return Err(wrong_shape(
+                "must take the 13 entries of e",
+                "mu.0.weight",
+                &[n_out, N_ENV],
+                &[n_out, mu.n_in()],
+            ));
         }
         let data = &bytes[header_end..];
         let norm = |mean: &'static str,
@@ -398,10 +485,10 @@ impl Layout {
                 {
                     let w = tensor(wn, &s[..rank]).map_err(|e| {
                         if e.rule == "has the wrong shape" {
-                            err(
-                                "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
-                                wn,
-                            )
+                            PolicyError {
+                                rule: "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
+                                ..e
+                            }
                         } else {
                             e
                         }

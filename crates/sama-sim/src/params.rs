@@ -157,6 +157,30 @@ impl EnvParams {
         }
         Ok(())
     }
+
+    /// [`EnvParams::validate`] and magnitudes a vehicle can have (absolute values, not the
+    /// scale factors of a region): mass in [1 g, 10 t], inertia in [1e-9, 1e4] kg m², arm in
+    /// [1 mm, 100 m]. Outside them the hover model's design has no meaning (at a mass of
+    /// 1e-300 kg the DARE did not converge).
+    pub fn validate_magnitudes(&self, file: &str, prefix: &str) -> Result<(), ConfigError> {
+        self.validate(file, prefix)?;
+        for (name, v, lo, hi, unit) in [
+            ("mass", self.mass, 1e-3, 1e4, "kg"),
+            ("jx", self.jx, 1e-9, 1e4, "kg m^2"),
+            ("jy", self.jy, 1e-9, 1e4, "kg m^2"),
+            ("jz", self.jz, 1e-9, 1e4, "kg m^2"),
+            ("arm", self.arm, 1e-3, 100.0, "m"),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return Err(ConfigError::invalid(
+                    file,
+                    format!("{prefix}{name}"),
+                    format!("must be in [{lo:e}, {hi:e}] {unit}, got {v:e}"),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Per-entry closed intervals [low, high] for e (one column of paper Table I).
@@ -262,8 +286,8 @@ impl ParamRanges {
         }
     }
 
-    /// Checks low <= high, finite values, and the physical rules of [`EnvParams::validate`] at
-    /// both ends.
+    /// Checks low <= high, finite values, and the rules of [`EnvParams::validate_magnitudes`]
+    /// at both ends.
     pub fn validate(&self, file: &str, prefix: &str) -> Result<(), ConfigError> {
         for (name, [lo, hi]) in EnvParams::NAMES.iter().zip(self.as_array()) {
             let field = format!("{prefix}{name}");
@@ -277,8 +301,8 @@ impl ParamRanges {
                 ));
             }
         }
-        self.low().validate(file, prefix)?;
-        self.high().validate(file, prefix)
+        self.low().validate_magnitudes(file, prefix)?;
+        self.high().validate_magnitudes(file, prefix)
     }
 
     /// Whether every entry of `e` lies in its range.

@@ -204,7 +204,13 @@ impl Scenario {
                         *x = v;
                     }
                 }
-                EnvParams::from_array(e).validate(file, &format!("regions[{k}].{table}."))?;
+                let e = EnvParams::from_array(e);
+                let prefix = format!("regions[{k}].{table}.");
+                if table == "set" {
+                    e.validate_magnitudes(file, &prefix)?;
+                } else {
+                    e.validate(file, &prefix)?;
+                }
             }
         }
         Ok(())
