@@ -91,12 +91,13 @@ impl Default for RtmpcConfig {
             q_diag: LqrWeights::default().q_diag,
             r_diag: LqrWeights::default().r_diag,
             ancillary_q_diag: [
-                100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
+                200.0, 200.0, 200.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
             ],
             ancillary_r_diag: [1.0, 100.0, 100.0, 100.0],
             horizon: 25,
             dt_plan_s: WINDOW_DT,
-            disturbance_fraction: 0.5,
+            // the paper's W: the training ranges of f_ext and τ_ext (§V-A)
+            disturbance_fraction: 1.0,
             tube_rollouts: 16,
             tube_steps: 1000,
             tube_seed: 0,
