@@ -11,6 +11,7 @@
 //! ```
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use serde::de::DeserializeOwned;
@@ -19,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use rayon::prelude::*;
 use sama_control::RtmpcConfig;
 use sama_learn::phase1::eval_seeds;
-use sama_learn::{CollectSetup, IterationMetrics, Method, Phase1Config, Phase2Config, Quiet};
+use sama_learn::{CollectSetup, IterationMetrics, Method, Phase1Config, Phase2Config, Progress};
 use sama_learn::{RunDir, TrainConfig};
 use sama_sim::{Scenario, Trajectory, Vehicle, N_LATENT};
 
@@ -547,8 +548,9 @@ struct Context<'a> {
 
 impl Context<'_> {
     /// Trains (or resumes, or reads back) a run: its record (with the wall times), and whether
-    /// it was trained or resumed in this session (false: read back from `data/`). A run
-    /// directory that is there already must hold the same config.
+    /// any of its iterations was trained in this session (false: read back from `data/`, or
+    /// from a run directory that had ended, e.g. one copied in). A run directory that is there
+    /// already must hold the same config.
     fn train_run(
         &self,
         method: Method,
@@ -559,7 +561,8 @@ impl Context<'_> {
         test: bool,
     ) -> Result<(RunRecord, bool), EvalError> {
         let name = run_name(method, trajectory, seed, test);
-        self.dir.cached(&format!("run-{name}"), || {
+        let trained_here = TrainedIterations::default();
+        let (record, fresh) = self.dir.cached(&format!("run-{name}"), || {
             let path = self.dir.run_path(&name);
             let config = self.cfg.train_config(method, trajectory, seed, p1);
             let mut run = if path.join("config.toml").exists() {
@@ -585,7 +588,7 @@ impl Context<'_> {
                 &config,
                 phase2,
                 test.then_some((&test_scenario, seeds.as_slice())),
-                &Quiet,
+                &trained_here,
             )?;
             let mut metrics: Vec<IterationMetrics> =
                 trained.phase1.into_iter().chain(trained.phase2).collect();
@@ -601,7 +604,9 @@ impl Context<'_> {
                 metrics,
                 wall_s,
             })
-        })
+        })?;
+        // a run that had ended trained nothing here: its 0.2 s would skew the pace estimate
+        Ok((record, fresh && trained_here.0.load(Ordering::Relaxed) > 0))
     }
 
     fn policy_dir(&self, method: Method, trajectory: &str) -> PathBuf {
@@ -739,6 +744,17 @@ pub trait ReproduceProgress: Sync {
 /// Reports nothing.
 pub struct QuietReproduce;
 impl ReproduceProgress for QuietReproduce {}
+
+/// Counts the iterations a training call trains (those resumed from a checkpoint are not
+/// reported to the progress).
+#[derive(Default)]
+struct TrainedIterations(AtomicUsize);
+
+impl Progress for TrainedIterations {
+    fn iteration(&self, _metrics: &IterationMetrics) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+}
 
 /// Training runs that go at the same time: training a network uses one core, so two runs fill
 /// the two cores of a laptop-class machine (the results do not depend on it).

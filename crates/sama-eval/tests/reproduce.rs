@@ -121,15 +121,17 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     assert_eq!(first, again);
 
     // a partly deleted reproduction is completed: a curve run read back from its checkpoint
-    // (the test-environment metrics live there), a Table II column flown again
+    // (the test-environment metrics live there; the run had ended, so it does not count as
+    // trained here), a Table II column flown again
     std::fs::remove_file(root.join("data/run-curve-dagger-heart-seed0.json")).unwrap();
     std::fs::remove_file(root.join("data/table2-heart-wind.json")).unwrap();
     let (completed, steps) = run(&dir, &cfg);
-    assert_eq!(
-        steps.iter().filter(|(_, fresh)| *fresh).count(),
-        2,
-        "{steps:?}"
-    );
+    let fresh: Vec<&str> = steps
+        .iter()
+        .filter(|(_, fresh)| *fresh)
+        .map(|(s, _)| s.as_str())
+        .collect();
+    assert_eq!(fresh, ["Table II: heart + wind"], "{steps:?}");
     assert_eq!(first, completed);
 
     // a fresh directory: the same file, byte for byte
