@@ -371,6 +371,30 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         &["format 99"],
     );
 
+    // weights that are not the networks the run's config.toml describes
+    let mixed = root.join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    std::fs::write(
+        mixed.join("config.toml"),
+        text.replace("pi_hidden = 32", "pi_hidden = 48"),
+    )
+    .unwrap();
+    std::fs::copy(
+        straight.join("weights.safetensors"),
+        mixed.join("weights.safetensors"),
+    )
+    .unwrap();
+    bad(
+        &[
+            "simulate",
+            "--controller",
+            "sama-true-z",
+            "--run",
+            mixed.to_str().unwrap(),
+        ],
+        &["config.toml", "pi_hidden", "pi hidden 48", "pi hidden 32"],
+    );
+
     // a checkpoint whose optimizer state does not decode, or whose index names a file outside
     // checkpoint/, is refused with the file named
     let copy_run = |name: &str| {

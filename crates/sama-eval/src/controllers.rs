@@ -4,7 +4,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use sama_control::{Expert, Lqr, LqrWeights, RtmpcConfig, RtmpcDo, UkfNoise};
-use sama_learn::{PolicyController, RunDir, SamaController};
+use sama_learn::{PolicyController, PolicyWeights, RunDir, SamaController};
 use sama_sim::{Controller, Vehicle, DT_S};
 
 use crate::EvalError;
@@ -115,9 +115,26 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
             "controller `{name}` flies a trained policy: give its run directory with --run DIR"
         )));
     };
-    let (run, _) = RunDir::open(dir)?;
+    let (run, config) = RunDir::open(dir)?;
     let bytes: Arc<[u8]> = run.read_weights_bytes()?.into();
-    Ok((bytes, run.weights_path().display().to_string()))
+    let file = run.weights_path().display().to_string();
+    // the weights must be the networks that the run's config.toml describes (a file copied in
+    // from another run would fly, but its config would misreport it); a file that does not
+    // parse is left to the controller, whose error names the tensor
+    if let Ok(w) = PolicyWeights::from_safetensors(&bytes, &file, None) {
+        let got = w.architecture();
+        let want = config.phase1.architecture(got.n_act);
+        if got != want {
+            return Err(EvalError::file(
+                &run.config_path(),
+                format!(
+                    "phase1.method, pi_hidden and mu_hidden describe {want}, but {file} holds \
+                     {got}"
+                ),
+            ));
+        }
+    }
+    Ok((bytes, file))
 }
 
 fn check_rotors(n_act: usize, vehicle: &Vehicle, file: &str) -> Result<(), EvalError> {
