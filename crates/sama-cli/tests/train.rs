@@ -343,19 +343,21 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         &["6 rotor thrusts", "4 rotors"],
     );
 
-    let other = root.join("other-version");
-    std::fs::create_dir_all(&other).unwrap();
+    // a run directory with the straight run's weights and an edit of its config.toml
     let text = std::fs::read_to_string(straight.join("config.toml")).unwrap();
-    std::fs::write(
-        other.join("config.toml"),
-        text.replace("format = 1", "format = 99"),
-    )
-    .unwrap();
-    std::fs::copy(
-        straight.join("weights.safetensors"),
-        other.join("weights.safetensors"),
-    )
-    .unwrap();
+    let with_config = |name: &str, from: &str, to: &str| {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(text.contains(from), "{from}");
+        std::fs::write(dir.join("config.toml"), text.replace(from, to)).unwrap();
+        std::fs::copy(
+            straight.join("weights.safetensors"),
+            dir.join("weights.safetensors"),
+        )
+        .unwrap();
+        dir
+    };
+    let other = with_config("other-version", "format = 1", "format = 99");
     bad(
         &[
             "simulate",
@@ -372,18 +374,7 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     );
 
     // weights that are not the networks the run's config.toml describes
-    let mixed = root.join("mixed");
-    std::fs::create_dir_all(&mixed).unwrap();
-    std::fs::write(
-        mixed.join("config.toml"),
-        text.replace("pi_hidden = 32", "pi_hidden = 48"),
-    )
-    .unwrap();
-    std::fs::copy(
-        straight.join("weights.safetensors"),
-        mixed.join("weights.safetensors"),
-    )
-    .unwrap();
+    let mixed = with_config("mixed", "pi_hidden = 32", "pi_hidden = 48");
     bad(
         &[
             "simulate",
