@@ -91,7 +91,7 @@ impl Default for RtmpcConfig {
             q_diag: LqrWeights::default().q_diag,
             r_diag: LqrWeights::default().r_diag,
             ancillary_q_diag: [
-                200.0, 200.0, 200.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
+                500.0, 500.0, 500.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1,
             ],
             ancillary_r_diag: [1.0, 100.0, 100.0, 100.0],
             horizon: 25,

@@ -348,12 +348,16 @@ impl ReproduceDir {
                 EvalError::file(&path, format!("not a reproduction config: {e}"))
             };
             let mut value: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
-            // written before phi's input had a setting: phi read the paper's pairs
             if let Some(p2) = value
                 .get_mut("policy_phase2")
                 .and_then(|v| v.as_object_mut())
             {
+                // written before phi's input had a setting: phi read the paper's pairs
                 p2.entry("phi_input").or_insert_with(|| "pairs".into());
+                // written before the learning rate fell by default (session 13): it was constant
+                if let Some(lr) = p2.get("learning_rate").cloned() {
+                    p2.entry("learning_rate_final").or_insert(lr);
+                }
             }
             let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {

@@ -148,20 +148,31 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
         "{err}"
     );
 
-    // a reproduce.json from before phi's input had a setting reads as the paper's pairs
-    let root_c = scratch("reproduce-c");
+    // reproduce.json files from older versions, without a later setting: `older(name, keys)`
+    // writes this run's file without `keys` into a fresh directory
     let text = std::fs::read_to_string(root.join("reproduce.json")).unwrap();
-    let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
-    old["policy_phase2"]
-        .as_object_mut()
-        .unwrap()
-        .remove("phi_input")
-        .expect("written with the setting");
-    std::fs::create_dir_all(&root_c).unwrap();
-    std::fs::write(root_c.join("reproduce.json"), old.to_string()).unwrap();
+    let older = |name: &str, keys: &[&str]| {
+        let mut old: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let p2 = old["policy_phase2"].as_object_mut().unwrap();
+        for k in keys {
+            p2.remove(*k).expect("written with the setting");
+        }
+        let dir = scratch(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("reproduce.json"), old.to_string()).unwrap();
+        dir
+    };
+    // from before phi's input had a setting: it reads as the paper's pairs
+    let root_c = older("reproduce-c", &["phi_input"]);
     let (mut pairs, mut force) = (cfg.clone(), cfg.clone());
     pairs.policy_phase2.phi_input = PhiInput::Pairs;
     force.policy_phase2.phi_input = PhiInput::PairsForce;
     assert!(ReproduceDir::open(&root_c, &force).is_err());
     assert!(ReproduceDir::open(&root_c, &pairs).is_ok());
+    // … and from before the learning rate fell by default: it reads as a constant rate
+    let root_d = older("reproduce-d", &["phi_input", "learning_rate_final"]);
+    assert!(pairs.policy_phase2.learning_rate_final.is_some());
+    assert!(ReproduceDir::open(&root_d, &pairs).is_err());
+    pairs.policy_phase2.learning_rate_final = Some(pairs.policy_phase2.learning_rate);
+    assert!(ReproduceDir::open(&root_d, &pairs).is_ok());
 }

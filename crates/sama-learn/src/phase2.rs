@@ -51,7 +51,8 @@ pub struct Phase2Config {
     /// Adam's learning rate (paper: 1e-3).
     pub learning_rate: f64,
     /// If set, the learning rate falls geometrically from `learning_rate` in iteration 0 to
-    /// this in the last iteration.
+    /// this in the last iteration (default 1e-4 since session 13; the paper's constant rate is
+    /// `learning_rate_final = learning_rate`; docs/adaptation.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub learning_rate_final: Option<f64>,
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
@@ -71,7 +72,7 @@ impl Default for Phase2Config {
             chunks_per_batch: 4,
             windows_per_chunk: 128,
             learning_rate: 1e-3,
-            learning_rate_final: None,
+            learning_rate_final: Some(1e-4),
             eval_episodes: 10,
             phi_input: PhiInput::PairsForce,
         }

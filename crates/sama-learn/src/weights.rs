@@ -266,7 +266,13 @@ impl Normalizer {
         }
     }
 
-    /// The affine map of each range [lo, hi] onto [−1, 1] (mean = midpoint, std = half-width).
+    /// The affine map of each range [lo, hi] onto [−1, 1] (mean = midpoint, std = half-width);
+    /// a range of zero width (a parameter held fixed in training) is only shifted (std 1).
+    ///
+    /// No floor in SI units: a small vehicle's ranges are small in SI units (a 30 g vehicle's
+    /// inertia of 1.4e-5 ± 3e-6 kg m²) and must still span ±1 (before session 13 the half-width
+    /// was floored at [`MIN_STD`], which hid the rotational drag of the built-in vehicles from
+    /// mu; docs/learning.md).
     pub fn from_ranges(ranges: &[[f64; 2]]) -> Self {
         Normalizer {
             mean: ranges
@@ -275,7 +281,14 @@ impl Normalizer {
                 .collect(),
             std: ranges
                 .iter()
-                .map(|r| (0.5 * (r[1] - r[0])).max(MIN_STD) as f32)
+                .map(|r| {
+                    let half = (0.5 * (r[1] - r[0])) as f32;
+                    if half > 0.0 && half.is_normal() {
+                        half
+                    } else {
+                        1.0
+                    }
+                })
                 .collect(),
         }
     }

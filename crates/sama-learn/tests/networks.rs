@@ -184,3 +184,28 @@ fn adam_state_survives_the_checkpoint() {
     resumed.write_into(&mut w2);
     assert!(w1 == w2, "weights after resuming Adam differ");
 }
+
+/// mu's input normalization maps the ends of every training range to ±1, however small the
+/// range in SI units (the built-in rotational drag, 1e-4 ± 2e-5 N m s/rad; a 30 g vehicle's
+/// inertia), and only shifts an entry held fixed in training.
+#[test]
+fn environment_normalization_spans_every_training_range() {
+    let vehicle = sama_sim::vehicle::Vehicle::builtin("hexacopter").unwrap();
+    let mut ranges = vehicle.train_ranges().as_array();
+    ranges[1] = [1.1e-5, 1.7e-5]; // J_x of a 30 g vehicle [kg m²]
+    ranges[2] = [4.0e-3, 4.0e-3]; // held fixed
+    let norm = Normalizer::from_ranges(&ranges);
+    for (j, r) in ranges.iter().enumerate() {
+        let mut ends = [r[0] as f32, r[1] as f32];
+        let (m, s) = (norm.mean[j], norm.std[j]);
+        ends.iter_mut().for_each(|v| *v = (*v - m) / s);
+        if j == 2 {
+            assert_eq!((s, ends), (1.0, [0.0, 0.0]), "entry {j}");
+        } else {
+            assert!(
+                (ends[0] + 1.0).abs() < 1e-4 && (ends[1] - 1.0).abs() < 1e-4,
+                "entry {j}: {r:?} maps to {ends:?}"
+            );
+        }
+    }
+}
