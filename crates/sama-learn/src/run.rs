@@ -222,7 +222,7 @@ impl RunDir {
                 ),
             ));
         }
-        let config: TrainConfig = parse_toml(&text, &file)?;
+        let config: TrainConfig = parse_toml(&constant_rate_if_unset(&text), &file)?;
         config.validate(&file)?;
         Ok((run, config))
     }
@@ -510,5 +510,59 @@ impl Phase2Store for RunDir {
             }
         }
         Ok(())
+    }
+}
+
+/// A run's own `config.toml` is fully resolved, so a `[phase2]` without `learning_rate_final`
+/// was written before the rate fell by default (session 13) and means a constant rate; it is
+/// read so, and a resumed run goes on as it began. Files that have the key pass unchanged.
+fn constant_rate_if_unset(text: &str) -> std::borrow::Cow<'_, str> {
+    let Ok(mut value) = text.parse::<toml::Table>() else {
+        return text.into(); // the parser's error comes from `parse_toml`
+    };
+    let Some(p2) = value.get_mut("phase2").and_then(|v| v.as_table_mut()) else {
+        return text.into();
+    };
+    match (
+        p2.get("learning_rate_final"),
+        p2.get("learning_rate").cloned(),
+    ) {
+        (None, Some(lr)) => {
+            p2.insert("learning_rate_final".into(), lr);
+            toml::to_string(&value).map_or(text.into(), Into::into)
+        }
+        _ => text.into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{constant_rate_if_unset, TrainConfig};
+
+    /// A run's `config.toml` from before the falling rate reads as the constant rate it was
+    /// trained with; one written now reads as written.
+    #[test]
+    fn a_run_config_without_the_final_rate_means_a_constant_rate() {
+        let now = TrainConfig::defaults();
+        let text = toml::to_string(&now).unwrap();
+        assert!(matches!(
+            constant_rate_if_unset(&text),
+            std::borrow::Cow::Borrowed(_)
+        ));
+        let old: String = text
+            .lines()
+            .filter(|l| !l.starts_with("learning_rate_final"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_ne!(old, text, "the default writes the key");
+        let read: TrainConfig = toml::from_str(&constant_rate_if_unset(&old)).unwrap();
+        assert_eq!(
+            read.phase2.learning_rate_final,
+            Some(now.phase2.learning_rate)
+        );
+        assert_eq!(read.phase1, now.phase1);
+        // straight through serde, the same file would take the new default
+        let naive: TrainConfig = toml::from_str(&old).unwrap();
+        assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
     }
 }
