@@ -222,7 +222,10 @@ impl RunDir {
                 ),
             ));
         }
-        let config: TrainConfig = parse_toml(&constant_rate_if_unset(&text), &file)?;
+        let mut config: TrainConfig = parse_toml(&text, &file)?;
+        if final_rate_unset(&text) {
+            config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
+        }
         config.validate(&file)?;
         Ok((run, config))
     }
@@ -514,48 +517,39 @@ impl Phase2Store for RunDir {
 }
 
 /// A run's own `config.toml` is fully resolved, so a `[phase2]` without `learning_rate_final`
-/// was written before the rate fell by default (session 13) and means a constant rate; it is
-/// read so, and a resumed run goes on as it began. Files that have the key pass unchanged.
-fn constant_rate_if_unset(text: &str) -> std::borrow::Cow<'_, str> {
-    let Ok(mut value) = text.parse::<toml::Table>() else {
-        return text.into(); // the parser's error comes from `parse_toml`
-    };
-    let Some(p2) = value.get_mut("phase2").and_then(|v| v.as_table_mut()) else {
-        return text.into();
-    };
-    match (
-        p2.get("learning_rate_final"),
-        p2.get("learning_rate").cloned(),
-    ) {
-        (None, Some(lr)) => {
-            p2.insert("learning_rate_final".into(), lr);
-            toml::to_string(&value).map_or(text.into(), Into::into)
-        }
-        _ => text.into(),
-    }
+/// was written before the rate fell by default (session 13) and means a constant rate: it is
+/// read so, and a resumed run goes on as it began.
+fn final_rate_unset(text: &str) -> bool {
+    text.parse::<toml::Table>().is_ok_and(|t| {
+        t.get("phase2")
+            .and_then(|v| v.as_table())
+            .is_some_and(|p2| !p2.contains_key("learning_rate_final"))
+    })
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{constant_rate_if_unset, TrainConfig};
+    use super::RunDir;
+    use crate::run::TrainConfig;
 
     /// A run's `config.toml` from before the falling rate reads as the constant rate it was
     /// trained with; one written now reads as written.
     #[test]
     fn a_run_config_without_the_final_rate_means_a_constant_rate() {
+        let root = std::env::temp_dir().join(format!("sama-run-rate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
         let now = TrainConfig::defaults();
-        let text = toml::to_string(&now).unwrap();
-        assert!(matches!(
-            constant_rate_if_unset(&text),
-            std::borrow::Cow::Borrowed(_)
-        ));
+        let run = RunDir::create(&root, &now).unwrap();
+        assert_eq!(RunDir::open(&root).unwrap().1, now);
+        let text = std::fs::read_to_string(run.config_path()).unwrap();
         let old: String = text
             .lines()
             .filter(|l| !l.starts_with("learning_rate_final"))
             .map(|l| format!("{l}\n"))
             .collect();
         assert_ne!(old, text, "the default writes the key");
-        let read: TrainConfig = toml::from_str(&constant_rate_if_unset(&old)).unwrap();
+        std::fs::write(run.config_path(), &old).unwrap();
+        let read = RunDir::open(&root).unwrap().1;
         assert_eq!(
             read.phase2.learning_rate_final,
             Some(now.phase2.learning_rate)
@@ -564,5 +558,6 @@ mod tests {
         // straight through serde, the same file would take the new default
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -223,8 +223,9 @@ pub struct Normalizer {
     pub std: Vec<f32>,
 }
 
-/// The smallest standard deviation a normalizer uses: features that are constant in the data
-/// (the zero angles of the reference) pass through shifted but not amplified.
+/// The smallest standard deviation a fitted normalizer ([`Normalizer::fit`]) uses: features
+/// that are constant in the data (the zero angles of the reference) pass through shifted but
+/// not amplified.
 pub const MIN_STD: f64 = 1e-3;
 
 impl Normalizer {
