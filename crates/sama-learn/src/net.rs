@@ -289,7 +289,7 @@ impl PhiNet {
     }
 
     /// Per-step features h = ReLU(W₂ ReLU(W₁ u + b₁) + b₂) of `u` `[n, len, 18]`, as
-    /// `[n, 32, len]` (channels first, for the convolutions).
+    /// `[n, len, 32]` (channels last).
     fn project(&self, u: Tensor<3>) -> Tensor<3> {
         let [n, len, d] = u.dims();
         let mut h = u.reshape([n * len, d]);
@@ -297,7 +297,7 @@ impl PhiNet {
             h = relu(l.forward(h));
         }
         let c = h.dims()[1];
-        h.reshape([n, len, c]).swap_dims(1, 2)
+        h.reshape([n, len, c])
     }
 
     fn conv(&self, l: usize, x: Tensor<3>, stride: usize, dilation: usize) -> Tensor<3> {
@@ -313,7 +313,8 @@ impl PhiNet {
     /// ẑ for whole windows `[b, 400, 18]` (newest row first): the paper's network, exactly as
     /// PyTorch computes it. Used to check [`PhiNet::forward_chunks`] and `sama-policy`.
     pub fn forward_windows(&self, windows: Tensor<3>) -> Tensor<2> {
-        let mut x = self.project(windows);
+        // channels first for burn's conv1d
+        let mut x = self.project(windows).swap_dims(1, 2);
         for l in 0..self.conv_w.len() {
             x = self.conv(l, x, PHI_STRIDE, 1);
         }
@@ -327,25 +328,47 @@ impl PhiNet {
     ///
     /// Layer l with stride 4 on each window is layer l with stride 1 and dilation 4^l on the
     /// chunk, read every 4^l: the per-step MLP and every convolution are computed once per row
-    /// instead of once per window.
+    /// instead of once per window. The chunk stays channels-last (`[n, len, 32]`, as the
+    /// per-step MLP leaves it) and each convolution is one matrix product over its 8 taps
+    /// ([`PhiNet::conv_taps`]).
     pub fn forward_chunks(&self, rows: Tensor<3>) -> Tensor<2> {
         let [n, len, _] = rows.dims();
         let b = len + 1 - PHI_SPAN;
         let mut x = self.project(rows);
         let mut dil = 1;
         for l in 0..self.conv_w.len() {
-            x = self.conv(l, x, 1, dil);
+            x = self.conv_taps(l, x, dil);
             dil *= PHI_STRIDE;
         }
         // window u reads D₃ at u + 64 k, k = 0…3; flatten as PyTorch ([c, k] → c · 4 + k)
-        let c = x.dims()[1];
+        let c = x.dims()[2];
         let taps: Vec<Tensor<3>> = (0..PHI_OUT_LEN)
-            .map(|k| x.clone().narrow(2, k * dil, b))
+            .map(|k| x.clone().narrow(1, k * dil, b))
             .collect();
-        let flat = Tensor::stack::<4>(taps, 3) // [n, c, b, 4]
-            .permute([0, 2, 1, 3]) // [n, b, c, 4]
+        let flat = Tensor::stack::<4>(taps, 3) // [n, b, c, 4]
             .reshape([n * b, c * PHI_OUT_LEN]);
         self.head.forward(flat)
+    }
+
+    /// Convolution l with stride 1 and dilation `dil` on channels-last `x` `[n, len, c]`, as
+    /// one matrix product: y[t] = ReLU(b + Σₖ W[:, :, k] x[t + k·dil]) with the taps side by side
+    /// (`[n · len', 8 · c]`, k-major) against W laid out as `[8 · c, c']`. burn-flex's direct
+    /// dilated conv1d (and its transpose in the backward pass) took a third of Phase 2's time.
+    fn conv_taps(&self, l: usize, x: Tensor<3>, dil: usize) -> Tensor<3> {
+        let [n, len, c] = x.dims();
+        let [c_out, _, kernel] = self.conv_w[l].val().dims();
+        let out = len - (kernel - 1) * dil;
+        let taps: Vec<Tensor<3>> = (0..kernel)
+            .map(|k| x.clone().narrow(1, k * dil, out))
+            .collect();
+        let cols = Tensor::cat(taps, 2).reshape([n * out, kernel * c]);
+        // W [c', c, k] → [k, c, c'] → [k · c, c']
+        let w = self.conv_w[l]
+            .val()
+            .permute([2, 1, 0])
+            .reshape([kernel * c, c_out]);
+        let bias = self.conv_b[l].val().reshape([1, c_out]);
+        relu(cols.matmul(w) + bias).reshape([n, out, c_out])
     }
 }
 
