@@ -295,8 +295,15 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             s.latent_r2
         );
     }
+    // the paper's test of each trajectory (Table II): the heart under wind, the eight under
+    // model errors; a user trajectory under wind
+    let scenario = if config.trajectory == "eight" {
+        "model-error"
+    } else {
+        "wind"
+    };
     eprintln!(
-        "next: sama simulate --controller {controller} --run {} --trajectory {} --scenario wind",
+        "next: sama simulate --controller {controller} --run {} --trajectory {} --scenario {scenario}",
         run.root().display(),
         config.trajectory
     );
