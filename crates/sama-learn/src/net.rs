@@ -300,8 +300,10 @@ impl PhiNet {
         h.reshape([n, len, c])
     }
 
-    fn conv(&self, l: usize, x: Tensor<3>, stride: usize, dilation: usize) -> Tensor<3> {
-        let opts = ConvOptions::new([stride], [0], [dilation], 1);
+    /// Convolution l of the paper's network (stride 4) on channels-first `x` `[n, 32, len]`,
+    /// burn's conv1d.
+    fn conv_window(&self, l: usize, x: Tensor<3>) -> Tensor<3> {
+        let opts = ConvOptions::new([PHI_STRIDE], [0], [1], 1);
         relu(conv1d(
             x,
             self.conv_w[l].val(),
@@ -316,7 +318,7 @@ impl PhiNet {
         // channels first for burn's conv1d
         let mut x = self.project(windows).swap_dims(1, 2);
         for l in 0..self.conv_w.len() {
-            x = self.conv(l, x, PHI_STRIDE, 1);
+            x = self.conv_window(l, x);
         }
         let [b, c, len] = x.dims();
         self.head.forward(x.reshape([b, c * len]))
