@@ -32,16 +32,17 @@ struct Pace {
 }
 
 impl Pace {
-    /// A step with `expected` time and `share` of the total ended after `wall` (`fresh`: it
-    /// ran in this session); while steps are left and some ran: the ratio of wall to expected
-    /// time so far, and the time left at that ratio [s].
-    fn finish(&mut self, expected: f64, share: f64, wall: f64, fresh: bool) -> Option<(f64, f64)> {
+    /// A step with `expected` time and `share` of the total ended after `wall`, having done the
+    /// share `ran` of its work in this session (0: read back; a resumed training below 1);
+    /// while steps are left and some ran: the ratio of wall to expected time so far, and the
+    /// time left at that ratio [s].
+    fn finish(&mut self, expected: f64, share: f64, wall: f64, ran: f64) -> Option<(f64, f64)> {
         self.left_s = (self.left_s - share).max(0.0);
-        if fresh {
+        if ran > 0.0 {
             self.ran_s += wall;
-            self.ran_expected_s += expected;
+            self.ran_expected_s += ran * expected;
         }
-        (fresh && self.ran_expected_s > 0.0 && self.left_s > 0.0).then(|| {
+        (ran > 0.0 && self.ran_expected_s > 0.0 && self.left_s > 0.0).then(|| {
             let ratio = self.ran_s / self.ran_expected_s;
             (ratio, ratio * self.left_s)
         })
@@ -76,13 +77,13 @@ impl ReproduceProgress for Lines {
         );
     }
 
-    fn finished(&self, k: usize, n: usize, step: &Step, wall_s: f64, fresh: bool) {
+    fn finished(&self, k: usize, n: usize, step: &Step, wall_s: f64, ran: f64) {
         let (expected, share) = self.expected.get(k).copied().unwrap_or_default();
         let left = self
             .pace
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .finish(expected, share, wall_s, fresh)
+            .finish(expected, share, wall_s, ran)
             .map(|(ratio, left_s)| {
                 format!(
                     "; about {:.0} min left (the steps so far took {ratio:.1}× their estimate)",
@@ -93,8 +94,13 @@ impl ReproduceProgress for Lines {
             "[{:>2}/{n}] {}: {} at {:.0} s{}",
             k + 1,
             step.describe(),
-            if fresh {
+            if ran >= 1.0 {
                 format!("done in {wall_s:.1} s")
+            } else if ran > 0.0 {
+                format!(
+                    "resumed, done in {wall_s:.1} s ({:.0} % of its iterations here)",
+                    100.0 * ran
+                )
             } else {
                 "read back from an earlier session".to_string()
             },
@@ -226,12 +232,23 @@ mod tests {
             ..Pace::default()
         };
         // the first was read back: no pace yet
-        assert_eq!(p.finish(100.0, 50.0, 0.0, false), None);
+        assert_eq!(p.finish(100.0, 50.0, 0.0, 0.0), None);
         // the second took twice its estimate: 10 s left at 2×
-        let (ratio, left) = p.finish(50.0, 25.0, 100.0, true).unwrap();
+        let (ratio, left) = p.finish(50.0, 25.0, 100.0, 1.0).unwrap();
         assert_eq!((ratio, left), (2.0, 20.0));
         // the last: nothing left to estimate
-        assert_eq!(p.finish(10.0, 10.0, 5.0, true), None);
+        assert_eq!(p.finish(10.0, 10.0, 5.0, 1.0), None);
         assert_eq!(p.left_s, 0.0);
+    }
+
+    #[test]
+    fn a_resumed_step_counts_for_the_share_it_ran() {
+        let mut p = Pace {
+            left_s: 300.0 + 100.0,
+            ..Pace::default()
+        };
+        // resumed with a quarter of its iterations left: 75 s for a 300 s step is on pace
+        let (ratio, left) = p.finish(300.0, 300.0, 75.0, 0.25).unwrap();
+        assert_eq!((ratio, left), (1.0, 100.0));
     }
 }

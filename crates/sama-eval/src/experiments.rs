@@ -551,10 +551,10 @@ struct Context<'a> {
 }
 
 impl Context<'_> {
-    /// Trains (or resumes, or reads back) a run: its record (with the wall times), and whether
-    /// any of its iterations was trained in this session (false: read back from `data/`, or
-    /// from a run directory that had ended, e.g. one copied in). A run directory that is there
-    /// already must hold the same config.
+    /// Trains (or resumes, or reads back) a run: its record (with the wall times), and the share
+    /// of its iterations trained in this session (0: read back from `data/`, or from a run
+    /// directory that had ended, e.g. one copied in). A run directory that is there already
+    /// must hold the same config.
     fn train_run(
         &self,
         method: Method,
@@ -563,7 +563,7 @@ impl Context<'_> {
         p1: &Phase1Config,
         phase2: bool,
         test: bool,
-    ) -> Result<(RunRecord, bool), EvalError> {
+    ) -> Result<(RunRecord, f64), EvalError> {
         let name = run_name(method, trajectory, seed, test);
         let trained_here = TrainedIterations::default();
         let (record, fresh) = self.dir.cached(&format!("run-{name}"), || {
@@ -609,8 +609,15 @@ impl Context<'_> {
                 wall_s,
             })
         })?;
-        // a run that had ended trained nothing here: its 0.2 s would skew the pace estimate
-        Ok((record, fresh && trained_here.0.load(Ordering::Relaxed) > 0))
+        // the share of the run's iterations trained here: 0 for a run that had ended (its 0.2 s
+        // would skew the pace estimate), below 1 for one resumed from its checkpoint
+        let here = trained_here.0.load(Ordering::Relaxed);
+        let ran = if fresh && here > 0 {
+            (here as f64 / record.metrics.len().max(here) as f64).min(1.0)
+        } else {
+            0.0
+        };
+        Ok((record, ran))
     }
 
     fn policy_dir(&self, method: Method, trajectory: &str) -> PathBuf {
@@ -741,8 +748,10 @@ pub fn traces(
 pub trait ReproduceProgress: Sync {
     /// Step `k` of `n` starts; it should take about `expected_s`.
     fn started(&self, _k: usize, _n: usize, _step: &Step, _expected_s: f64) {}
-    /// Step `k` ended after `wall_s`; `fresh` false when its result was read back.
-    fn finished(&self, _k: usize, _n: usize, _step: &Step, _wall_s: f64, _fresh: bool) {}
+    /// Step `k` ended after `wall_s`, having done the share `ran` of its work in this session:
+    /// 0 when its result was read back, 1 when it ran whole, in between for a training resumed
+    /// from its checkpoint (the share of its iterations trained here).
+    fn finished(&self, _k: usize, _n: usize, _step: &Step, _wall_s: f64, _ran: f64) {}
 }
 
 /// Reports nothing.
@@ -805,26 +814,26 @@ pub fn reproduce(
             let start = Instant::now();
             let fresh = ctx.run_step(&steps[k], k, n, progress, &mut results, &mut timing)?;
             let wall = start.elapsed().as_secs_f64();
-            progress.finished(k, n, &steps[k], wall, fresh);
+            progress.finished(k, n, &steps[k], wall, if fresh { 1.0 } else { 0.0 });
             note(&mut timing, &steps[k], wall, fresh);
             k += 1;
         } else {
-            let trained: Vec<Result<(RunRecord, bool, f64), EvalError>> = pool.install(|| {
+            let trained: Vec<Result<(RunRecord, f64, f64), EvalError>> = pool.install(|| {
                 batch
                     .par_iter()
                     .map(|(k, step)| {
                         progress.started(*k, n, step, cfg.expected_s(step));
                         let start = Instant::now();
-                        let (r, fresh) = ctx.train_step(step)?;
+                        let (r, ran) = ctx.train_step(step)?;
                         let wall = start.elapsed().as_secs_f64();
-                        progress.finished(*k, n, step, wall, fresh);
-                        Ok((r, fresh, wall))
+                        progress.finished(*k, n, step, wall, ran);
+                        Ok((r, ran, wall))
                     })
                     .collect()
             });
             for ((_, step), r) in batch.iter().zip(trained) {
-                let (mut r, fresh, wall) = r?;
-                note(&mut timing, step, wall, fresh);
+                let (mut r, ran, wall) = r?;
+                note(&mut timing, step, wall, ran > 0.0);
                 record_wall(&mut timing, &mut r);
                 results.runs.push(r);
             }
@@ -846,8 +855,8 @@ fn note(timing: &mut Timing, step: &Step, wall: f64, fresh: bool) {
 }
 
 impl Context<'_> {
-    /// A training step: its run's record, and whether it ran in this session.
-    fn train_step(&self, step: &Step) -> Result<(RunRecord, bool), EvalError> {
+    /// A training step: its run's record, and the share of it that ran in this session.
+    fn train_step(&self, step: &Step) -> Result<(RunRecord, f64), EvalError> {
         let cfg = self.cfg;
         match *step {
             Step::Policy { method, trajectory } => self.train_run(

@@ -47,17 +47,17 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-/// Records which steps ran and which were read back.
+/// Records the share of each step that ran (0: read back).
 #[derive(Default)]
-struct Record(Mutex<Vec<(String, bool)>>);
+struct Record(Mutex<Vec<(String, f64)>>);
 
 impl ReproduceProgress for Record {
-    fn finished(&self, _k: usize, _n: usize, step: &Step, _wall_s: f64, fresh: bool) {
-        self.0.lock().unwrap().push((step.describe(), fresh));
+    fn finished(&self, _k: usize, _n: usize, step: &Step, _wall_s: f64, ran: f64) {
+        self.0.lock().unwrap().push((step.describe(), ran));
     }
 }
 
-fn run(dir: &ReproduceDir, cfg: &ReproduceConfig) -> (String, Vec<(String, bool)>) {
+fn run(dir: &ReproduceDir, cfg: &ReproduceConfig) -> (String, Vec<(String, f64)>) {
     let rec = Record::default();
     let (results, timing) = reproduce(dir, cfg, &rec).unwrap();
     write_report(dir, results, &timing, 1.0).unwrap();
@@ -72,7 +72,8 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     let dir = ReproduceDir::open(&root, &cfg).unwrap();
     let (first, steps) = run(&dir, &cfg);
     assert_eq!(steps.len(), cfg.steps().len());
-    assert!(steps.iter().all(|(_, fresh)| *fresh), "{steps:?}");
+    // a fresh directory: every step ran whole
+    assert!(steps.iter().all(|(_, ran)| *ran == 1.0), "{steps:?}");
 
     // every artifact, and the report shows every figure beside the paper's numbers
     for f in [
@@ -117,7 +118,7 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
 
     // a second call reads every step back and gives the same results
     let (again, steps) = run(&dir, &cfg);
-    assert!(steps.iter().all(|(_, fresh)| !*fresh), "{steps:?}");
+    assert!(steps.iter().all(|(_, ran)| *ran == 0.0), "{steps:?}");
     assert_eq!(first, again);
 
     // a partly deleted reproduction is completed: a curve run read back from its checkpoint
@@ -128,7 +129,7 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     let (completed, steps) = run(&dir, &cfg);
     let fresh: Vec<&str> = steps
         .iter()
-        .filter(|(_, fresh)| *fresh)
+        .filter(|(_, ran)| *ran > 0.0)
         .map(|(s, _)| s.as_str())
         .collect();
     assert_eq!(fresh, ["Table II: heart + wind"], "{steps:?}");
