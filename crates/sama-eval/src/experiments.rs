@@ -613,7 +613,7 @@ impl Context<'_> {
         // would skew the pace estimate), below 1 for one resumed from its checkpoint
         let here = trained_here.0.load(Ordering::Relaxed);
         let ran = if fresh && here > 0 {
-            (here as f64 / record.metrics.len().max(here) as f64).min(1.0)
+            here as f64 / record.metrics.len().max(here) as f64
         } else {
             0.0
         };
