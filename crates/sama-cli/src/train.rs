@@ -295,13 +295,11 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             s.latent_r2
         );
     }
-    // the paper's test of each trajectory (Table II): the heart under wind, the eight under
-    // model errors; a user trajectory under wind
-    let scenario = if config.trajectory == "eight" {
-        "model-error"
-    } else {
-        "wind"
-    };
+    // the paper's test of the trajectory (Table II); a user trajectory under wind
+    let scenario = sama_eval::experiments::TABLE_CASES
+        .iter()
+        .find(|(t, _)| *t == config.trajectory)
+        .map_or("wind", |(_, s)| s);
     eprintln!(
         "next: sama simulate --controller {controller} --run {} --trajectory {} --scenario {scenario}",
         run.root().display(),
