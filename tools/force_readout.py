@@ -13,11 +13,13 @@ averages it over the newest K steps, and fits by least squares on the --train lo
 [mean force, 1] alone and (b) the residual z - zhat from the same, i.e. a linear skip path added
 to phi's output. It prints the pooled R² of zhat, of (a) and of zhat + (b), on the training and
 on the test logs, for several K. The first second of every log (the hover, while the history
-still holds its fill) is left out. Needs: numpy.
+still holds its fill) is left out. Needs: numpy (and tools/latent_lag.py beside it).
 """
 import argparse
 
 import numpy as np
+
+from latent_lag import pooled_r2  # tools/latent_lag.py: R² as `sama eval` reports it
 
 DT_S = 0.002
 G = 9.81
@@ -26,17 +28,12 @@ SKIP_STEPS = 500  # 1 s
 WINDOWS = [8, 32, 64, 128]
 
 
-def pooled_r2(z, estimate):
-    """1 - sum of squared errors / total sum of squares, over all dimensions at once."""
-    return 1.0 - ((z - estimate) ** 2).sum() / ((z - z.mean(axis=0)) ** 2).sum()
-
-
 def columns(log, names):
     return np.stack([log[n] for n in names], axis=1)
 
 
-def features(path, k):
-    """(mean residual force over the newest k steps, z, zhat) per step after the first second."""
+def read(path):
+    """(residual force per step, z, zhat) of one log."""
     log = np.genfromtxt(path, delimiter=",", names=True)
     v = columns(log, ["vx", "vy", "vz"])
     roll, pitch, yaw = log["roll"], log["pitch"], log["yaw"]
@@ -56,19 +53,26 @@ def features(path, k):
         - thrust[:-1, None] * z_b[:-1]
         + M_NOM_KG * G * np.array([0.0, 0.0, 1.0])
     )
+    z = columns(log, [f"z{i}" for i in range(1, 9)])
+    zhat = columns(log, [f"zhat{i}" for i in range(1, 9)])
+    return force, z, zhat
+
+
+def newest_mean(force, k):
+    """The mean of each step's newest k forces (fewer at the start), as [mean, 1] rows."""
     sums = np.vstack([np.zeros((1, 3)), np.cumsum(force, axis=0)])
     t = np.arange(len(force))
     first = np.maximum(0, t - k + 1)
     mean = (sums[t + 1] - sums[first]) / (t + 1 - first)[:, None]
-    z = columns(log, [f"z{i}" for i in range(1, 9)])
-    zhat = columns(log, [f"zhat{i}" for i in range(1, 9)])
-    return mean[SKIP_STEPS:], z[SKIP_STEPS:], zhat[SKIP_STEPS:]
+    return np.hstack([mean, np.ones((len(mean), 1))])
 
 
-def stacked(paths, k):
-    parts = [features(p, k) for p in paths]
-    x = np.vstack([np.hstack([f, np.ones((len(f), 1))]) for f, _, _ in parts])
-    return x, np.vstack([z for _, z, _ in parts]), np.vstack([h for _, _, h in parts])
+def stacked(logs, k):
+    """[mean force, 1], z and zhat of every log after its first second, stacked."""
+    x = np.vstack([newest_mean(f, k)[SKIP_STEPS:] for f, _, _ in logs])
+    z = np.vstack([z[SKIP_STEPS:] for _, z, _ in logs])
+    zhat = np.vstack([h[SKIP_STEPS:] for _, _, h in logs])
+    return x, z, zhat
 
 
 def main():
@@ -76,11 +80,13 @@ def main():
     parser.add_argument("--train", nargs="+", required=True)
     parser.add_argument("--test", nargs="+", required=True)
     args = parser.parse_args()
+    train = [read(p) for p in args.train]
+    test = [read(p) for p in args.test]
     for k in WINDOWS:
-        x, z, zhat = stacked(args.train, k)
+        x, z, zhat = stacked(train, k)
         alone, *_ = np.linalg.lstsq(x, z, rcond=None)
         skip, *_ = np.linalg.lstsq(x, z - zhat, rcond=None)
-        xt, zt, zhatt = stacked(args.test, k)
+        xt, zt, zhatt = stacked(test, k)
         print(
             f"K = {k:3d} steps: train R² zhat {pooled_r2(z, zhat):.3f}, force alone "
             f"{pooled_r2(z, x @ alone):.3f}, zhat + skip {pooled_r2(z, zhat + x @ skip):.3f} | "
