@@ -39,6 +39,28 @@ fn main() {
             1e3 * dt / steps as f64
         );
     }
+    // the default minibatch with the `pi-sensitivity` loss's metric M (here I: the cost only)
+    {
+        let mut t = PhiTrainer::new(&w, 1e-3, None).expect("trainer");
+        let eye: Vec<f32> = (0..64)
+            .map(|k| if k % 9 == 0 { 1.0 } else { 0.0 })
+            .collect();
+        t.set_metric(&eye, 8);
+        let (chunks, b) = (4, 128);
+        let rows = mk(chunks * (b + PHI_SPAN - 1) * d);
+        let z = mk(chunks * b * 8);
+        let steps = 30;
+        let t0 = Instant::now();
+        for _ in 0..steps {
+            t.step(rows.clone(), chunks, d, z.clone());
+        }
+        let dt = t0.elapsed().as_secs_f64();
+        println!(
+            "4 chunks × 128 windows, loss with a metric M: {:.0} windows/s, {:.1} ms/step",
+            (steps * chunks * b) as f64 / dt,
+            1e3 * dt / steps as f64
+        );
+    }
     // forward only, whole windows vs one chunk (inference cost of the two forms)
     let device = training_device();
     let net = PhiNet::from_weights(&w, &device);

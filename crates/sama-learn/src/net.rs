@@ -381,6 +381,8 @@ pub struct PhiTrainer {
     optim: ModuleOptimizer,
     device: Device,
     lr: f64,
+    /// M of the loss (ẑ − z)ᵀ M (ẑ − z) / latent; the MSE without one.
+    metric: Option<Tensor<2>>,
 }
 
 impl PhiTrainer {
@@ -392,18 +394,32 @@ impl PhiTrainer {
             optim: adam(optimizer)?,
             device,
             lr,
+            metric: None,
         })
     }
 
+    /// The loss (ẑ − z)ᵀ M (ẑ − z) / n from now on, M row-major `[n, n]` (n the latent size).
+    pub fn set_metric(&mut self, m: &[f32], n: usize) {
+        self.metric = Some(Tensor::<2>::from_data(
+            TensorData::new(m.to_vec(), [n, n]),
+            &self.device,
+        ));
+    }
+
     /// One Adam step on `n` chunks: `rows` `[n, len, d]` (see [`PhiNet::forward_chunks`]),
-    /// `z` `[n · (len − 339), latent]` in the same order. Returns the batch MSE.
+    /// `z` `[n · (len − 339), latent]` in the same order. Returns the batch loss: the MSE, or
+    /// with a metric M ([`PhiTrainer::set_metric`]) the mean of (ẑ − z)ᵀ M (ẑ − z) / latent.
     pub fn step(&mut self, rows: Vec<f32>, n: usize, d: usize, z: Vec<f32>) -> f64 {
         let len = rows.len() / (n * d);
         let b = len + 1 - PHI_SPAN;
         let nz = z.len() / (n * b);
         let x = Tensor::<3>::from_data(TensorData::new(rows, [n, len, d]), &self.device);
         let target = Tensor::<2>::from_data(TensorData::new(z, [n * b, nz]), &self.device);
-        let loss = (self.net.forward_chunks(x) - target).powi_scalar(2).mean();
+        let diff = self.net.forward_chunks(x) - target;
+        let loss = match &self.metric {
+            None => diff.powi_scalar(2).mean(),
+            Some(m) => (diff.clone().matmul(m.clone()) * diff).mean(),
+        };
         let value = loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
         let empty = PhiNet {

@@ -4,7 +4,8 @@
 //! Each of `iterations` iterations flies `rollouts_per_iteration` 10 s episodes of the training
 //! environment in parallel, records every 2 ms step's history row u_t = (x_t, a_t) (normalized)
 //! and target z_t = mu(e_t), adds them to the aggregated rollouts, and takes
-//! `updates_per_iteration` Adam steps on the MSE ‖ẑ_t − z_t‖². Iteration 0 flies with the true
+//! `updates_per_iteration` Adam steps on the MSE ‖ẑ_t − z_t‖² (or, opt-in, on (ẑ_t − z_t)ᵀ M
+//! (ẑ_t − z_t) with M from pi's sensitivity to z, [`Phase2Loss`]). Iteration 0 flies with the true
 //! z (β = 1: phi is still random, as in Phase 1's first demonstration); every later iteration
 //! flies with ẑ from the current phi (β = 0). Each iteration ends with an evaluation of `sama`
 //! on fixed realizations (APE, robustness, R² of ẑ) and a checkpoint.
@@ -61,7 +62,28 @@ pub struct Phase2Config {
     /// of eq. 8 on the nominal mass, [`PhiInput::PairsForce`]) or `pairs` (the paper's (x, a)).
     #[serde(with = "crate::features::phi_input_serde")]
     pub phi_input: PhiInput,
+    /// Phase 2's loss: `mse` (the paper's ‖ẑ − z‖²) or `pi-sensitivity` ((ẑ − z)ᵀ M (ẑ − z)
+    /// with M = E[Jᵀ J], J = ∂pi/∂z [N per unit of z] on the steps of iteration 0's rollouts,
+    /// scaled to trace 8; docs/adaptation.md).
+    pub loss: Phase2Loss,
 }
+
+/// The regression loss of Phase 2 ([`Phase2Config::loss`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Phase2Loss {
+    /// ‖ẑ − z‖² (paper §III-B).
+    #[default]
+    Mse,
+    /// (ẑ − z)ᵀ M (ẑ − z), M the mean of Jᵀ J over pi's Jacobian J = ∂pi/∂z.
+    PiSensitivity,
+}
+
+/// Steps between two Jacobians ∂pi/∂z in a rollout of iteration 0 ([`Phase2Loss::PiSensitivity`]):
+/// 500 per rollout, 5000 for M.
+const SENSITIVITY_EVERY: usize = 10;
+/// Step of z for the one-sided differences of ∂pi/∂z (z is of order 1).
+const SENSITIVITY_DZ: f32 = 1e-2;
 
 impl Default for Phase2Config {
     fn default() -> Self {
@@ -75,6 +97,7 @@ impl Default for Phase2Config {
             learning_rate_final: Some(1e-4),
             eval_episodes: 10,
             phi_input: PhiInput::PairsForce,
+            loss: Phase2Loss::Mse,
         }
     }
 }
@@ -297,6 +320,75 @@ struct Recorder {
     rows: Vec<f32>,
     z: Vec<f32>,
     z_hat: Vec<f32>,
+    /// Pi's sensitivity to z on every [`SENSITIVITY_EVERY`]th step, if asked.
+    sensitivity: Option<Sensitivity>,
+}
+
+/// Σ Jᵀ J over `count` steps, J = ∂pi/∂z (rotor thrusts [N] per unit of z, `[n_act, 8]`) by
+/// one-sided differences of [`SENSITIVITY_DZ`] at the step's observation and true z.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensitivity {
+    /// Σ Jᵀ J, row-major 8 × 8.
+    pub sum: [f64; N_LATENT * N_LATENT],
+    /// Steps measured.
+    pub count: usize,
+}
+
+impl Sensitivity {
+    fn new() -> Self {
+        Sensitivity {
+            sum: [0.0; N_LATENT * N_LATENT],
+            count: 0,
+        }
+    }
+
+    /// Adds Jᵀ J at observation `o` and latent `z`.
+    fn add(&mut self, policy: &sama_policy::Policy<Arc<[u8]>>, o: &[f32], z: &[f32; N_LATENT]) {
+        let n_act = policy.n_act();
+        let (mut a0, mut a) = (vec![0.0f32; n_act], vec![0.0f32; n_act]);
+        policy.act(o, z, &mut a0);
+        let mut jac = vec![0.0f64; n_act * N_LATENT];
+        for j in 0..N_LATENT {
+            let mut zj = *z;
+            zj[j] += SENSITIVITY_DZ;
+            policy.act(o, &zj, &mut a);
+            for i in 0..n_act {
+                jac[i * N_LATENT + j] = ((a[i] - a0[i]) / SENSITIVITY_DZ) as f64;
+            }
+        }
+        for j in 0..N_LATENT {
+            for k in 0..N_LATENT {
+                self.sum[j * N_LATENT + k] += (0..n_act)
+                    .map(|i| jac[i * N_LATENT + j] * jac[i * N_LATENT + k])
+                    .sum::<f64>();
+            }
+        }
+        self.count += 1;
+    }
+
+    /// The loss's M of [`Phase2Loss::PiSensitivity`]: the mean Jᵀ J over all of `parts`, scaled
+    /// to trace 8 (the MSE's, so that the learning rate means the same), row-major; the identity
+    /// (the MSE) if pi did not depend on z anywhere.
+    pub fn metric<'a>(parts: impl IntoIterator<Item = &'a Sensitivity>) -> Vec<f32> {
+        let mut total = Sensitivity::new();
+        for p in parts {
+            for (a, b) in total.sum.iter_mut().zip(&p.sum) {
+                *a += b;
+            }
+            total.count += p.count;
+        }
+        let trace: f64 = (0..N_LATENT).map(|j| total.sum[j * (N_LATENT + 1)]).sum();
+        if total.count == 0 || !trace.is_finite() || trace <= 0.0 {
+            return (0..N_LATENT * N_LATENT)
+                .map(|k| if k % (N_LATENT + 1) == 0 { 1.0 } else { 0.0 })
+                .collect();
+        }
+        total
+            .sum
+            .iter()
+            .map(|v| (v * N_LATENT as f64 / trace) as f32)
+            .collect()
+    }
 }
 
 impl Controller for Recorder {
@@ -314,6 +406,9 @@ impl Controller for Recorder {
         self.rows.clear();
         self.z.clear();
         self.z_hat.clear();
+        if let Some(s) = &mut self.sensitivity {
+            *s = Sensitivity::new();
+        }
     }
 
     fn act(&mut self, obs: &Observation) -> RotorThrusts {
@@ -338,6 +433,11 @@ impl Controller for Recorder {
         self.rows.extend_from_slice(&self.sama.last_row()[..d]);
         self.z.extend_from_slice(&z);
         self.z_hat.extend_from_slice(self.sama.z_hat());
+        if let Some(s) = &mut self.sensitivity {
+            if (self.z.len() / N_LATENT - 1) % SENSITIVITY_EVERY == 0 {
+                s.add(self.sama.policy(), self.sama.observation(), &z);
+            }
+        }
         a
     }
 }
@@ -351,16 +451,19 @@ pub struct RolloutResult {
     pub z_hat: Vec<f32>,
     /// The episode.
     pub summary: EpisodeSummary,
+    /// Pi's sensitivity to z along the rollout (if asked).
+    pub sensitivity: Option<Sensitivity>,
 }
 
 /// Flies `sama` on `bytes` in realization `seed` of `scenario` (z instead of ẑ if
-/// `fly_true_z`) and records it.
+/// `fly_true_z`) and records it (with pi's sensitivity to z if `sensitivity`).
 pub fn rollout(
     setup: &CollectSetup,
     scenario: &Scenario,
     bytes: &Arc<[u8]>,
     seed: u64,
     fly_true_z: bool,
+    sensitivity: bool,
 ) -> Result<RolloutResult, LearnError> {
     let sama = SamaController::new(bytes.clone(), "<policy>")?
         .with_thrust_limits(setup.vehicle.thrust_limits());
@@ -372,6 +475,7 @@ pub fn rollout(
         rows: Vec::new(),
         z: Vec::new(),
         z_hat: Vec::new(),
+        sensitivity: sensitivity.then(Sensitivity::new),
     };
     let mut env = Environment::new(scenario, setup.vehicle, seed);
     let config = EpisodeConfig {
@@ -387,6 +491,7 @@ pub fn rollout(
         data,
         z_hat: rec.z_hat,
         summary: episode.summary,
+        sensitivity: rec.sensitivity,
     })
 }
 
@@ -397,12 +502,13 @@ pub fn rollouts(
     bytes: &Arc<[u8]>,
     seeds: &[u64],
     fly_true_z: bool,
+    sensitivity: bool,
     on_done: &(dyn Fn() + Sync),
 ) -> Result<Vec<RolloutResult>, LearnError> {
     seeds
         .par_iter()
         .map(|s| {
-            let r = rollout(setup, scenario, bytes, *s, fly_true_z);
+            let r = rollout(setup, scenario, bytes, *s, fly_true_z, sensitivity);
             on_done();
             r
         })
@@ -456,6 +562,7 @@ pub fn evaluate_sama(
         bytes,
         seeds,
         false,
+        false,
         &|| {},
     )?))
 }
@@ -475,6 +582,8 @@ pub struct Phase2Checkpoint {
     pub new_from: usize,
     /// Phase-2 metrics of iterations 0…`iteration`.
     pub metrics: Vec<IterationMetrics>,
+    /// The loss's M (row-major 8 × 8) with [`Phase2Loss::PiSensitivity`], from iteration 0.
+    pub metric: Option<Vec<f32>>,
 }
 
 /// Where Phase-2 checkpoints go.
@@ -531,7 +640,9 @@ pub fn run_phase2(
         file: "checkpoint optimizer state".into(),
         rule,
     };
-    let (mut weights, mut trainer, mut data, mut metrics, first) = match store.load_phase2()? {
+    let (mut weights, mut trainer, mut data, mut metrics, first, mut metric) = match store
+        .load_phase2()?
+    {
         Some(cp) => {
             let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
                 file: "phase-2 checkpoint".into(),
@@ -550,9 +661,36 @@ pub fn run_phase2(
                     ),
                 });
             }
-            let trainer =
+            if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
+                return Err(LearnError::File {
+                    file: "phase-2 checkpoint".into(),
+                    rule: "loss: the checkpoint was trained with the other [phase2] loss (set it \
+                           back, or train Phase 2 afresh)"
+                        .into(),
+                });
+            }
+            let mut trainer =
                 PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
-            (cp.weights, trainer, cp.data, cp.metrics, cp.iteration + 1)
+            if let Some(m) = &cp.metric {
+                if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
+                    return Err(LearnError::File {
+                        file: "phase-2 checkpoint".into(),
+                        rule: format!(
+                            "metric: {} values, the loss's M is {n_latent} × {n_latent} finite ones",
+                            m.len()
+                        ),
+                    });
+                }
+                trainer.set_metric(m, n_latent);
+            }
+            (
+                cp.weights,
+                trainer,
+                cp.data,
+                cp.metrics,
+                cp.iteration + 1,
+                cp.metric,
+            )
         }
         None => {
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
@@ -563,7 +701,7 @@ pub fn run_phase2(
             let mut w = base.clone();
             w.phi = Some(phi);
             w.phi_input = input;
-            (w, trainer, Rollouts::new(row_len), Vec::new(), 0)
+            (w, trainer, Rollouts::new(row_len), Vec::new(), 0, None)
         }
     };
     let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);
@@ -577,10 +715,22 @@ pub fn run_phase2(
             &format!("phase 2, iteration {it}: rollouts"),
             rseeds.len() as u64,
         );
-        let results = rollouts(setup, setup.scenario, &bytes, &rseeds, it == 0, &|| {
-            progress.advance(1)
-        })?;
+        let sensitivity = it == 0 && cfg.loss == Phase2Loss::PiSensitivity;
+        let results = rollouts(
+            setup,
+            setup.scenario,
+            &bytes,
+            &rseeds,
+            it == 0,
+            sensitivity,
+            &|| progress.advance(1),
+        )?;
         progress.finish();
+        if sensitivity {
+            let m = Sensitivity::metric(results.iter().filter_map(|r| r.sensitivity.as_ref()));
+            trainer.set_metric(&m, n_latent);
+            metric = Some(m);
+        }
         let new_from = data.count();
         for r in &results {
             data.append(&r.data);
@@ -629,6 +779,7 @@ pub fn run_phase2(
             data: data.clone(),
             new_from,
             metrics: metrics.clone(),
+            metric: metric.clone(),
         })?;
     }
     if metrics.is_empty() {

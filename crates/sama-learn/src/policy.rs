@@ -221,6 +221,11 @@ impl SamaController {
         &self.policy
     }
 
+    /// Pi's observation of the last step ([`crate::features::observation`]).
+    pub(crate) fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+
     /// ẑ of the last action.
     pub fn z_hat(&self) -> &[f32] {
         &self.z_hat

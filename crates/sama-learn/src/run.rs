@@ -171,6 +171,9 @@ struct Phase2Index {
     weights: String,
     optimizer: String,
     data: Vec<String>,
+    /// M of the `pi-sensitivity` loss (row-major 8 × 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    metric: Option<Vec<f32>>,
 }
 
 impl RunDir {
@@ -479,6 +482,7 @@ impl Phase2Store for RunDir {
             optimizer,
             data,
             new_from,
+            metric: index.metric,
         }))
     }
 
@@ -494,6 +498,7 @@ impl Phase2Store for RunDir {
             weights: format!("{stem}.safetensors"),
             optimizer: format!("{stem}.adam"),
             data,
+            metric: c.metric.clone(),
         };
         write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
         write(&dir.join(&index.optimizer), &c.optimizer)?;
@@ -558,6 +563,50 @@ mod tests {
         // straight through serde, the same file would take the new default
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    /// A Phase-2 checkpoint keeps the `pi-sensitivity` loss's M through `phase2.json`.
+    #[test]
+    fn a_phase2_checkpoint_keeps_its_metric() {
+        use crate::features::RefFrame;
+        use crate::phase2::{Phase2Checkpoint, Phase2Store, Rollouts};
+        use crate::weights::{Architecture, PhiWeights, PolicyWeights};
+        let root = std::env::temp_dir().join(format!("sama-run-metric-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let mut run = RunDir::create(&root, &TrainConfig::defaults()).unwrap();
+        let mut rng = sama_sim::process::seeded_rng(0, 0);
+        let arch = Architecture {
+            n_act: 6,
+            n_latent: 8,
+            pi_hidden: 16,
+            mu_hidden: 8,
+        };
+        let mut weights = PolicyWeights::init(&arch, RefFrame::Heading, "sama-100-ft", &mut rng);
+        let phi = PhiWeights::init(18, 8, &mut rng);
+        let optimizer = crate::net::PhiTrainer::new(&phi, 1e-3, None)
+            .unwrap()
+            .optimizer_bytes()
+            .unwrap();
+        weights.phi = Some(phi);
+        let metric: Vec<f32> = (0..64).map(|i| i as f32 / 7.0).collect();
+        let mut cp = Phase2Checkpoint {
+            iteration: 0,
+            weights,
+            optimizer,
+            data: Rollouts::new(18),
+            new_from: 0,
+            metrics: Vec::new(),
+            metric: Some(metric.clone()),
+        };
+        run.save_phase2(&cp).unwrap();
+        assert_eq!(run.load_phase2().unwrap().unwrap().metric, Some(metric));
+        // the MSE's checkpoint writes no such field
+        cp.metric = None;
+        run.save_phase2(&cp).unwrap();
+        let index = std::fs::read_to_string(run.checkpoint_dir().join("phase2.json")).unwrap();
+        assert!(!index.contains("metric"), "{index}");
+        assert_eq!(run.load_phase2().unwrap().unwrap().metric, None);
         std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -1,6 +1,7 @@
 //! Phase 2 at a small size: the recorder flies exactly what `sama` flies, parallel rollouts
 //! equal serial ones, pi and mu stay frozen, and a run stopped mid-iteration and resumed (also
-//! through the bytes of its rollout files) ends with the same phi as one that was not.
+//! through the bytes of its rollout files) ends with the same phi as one that was not, with
+//! either loss.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -8,10 +9,13 @@ use std::sync::Arc;
 mod common;
 
 use common::{world, World};
+use sama_learn::net::{PhiTrainer, PHI_SPAN};
 use sama_learn::phase1::{
     run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
 };
-use sama_learn::phase2::{rollout, rollouts, run_phase2, Phase2Config, Rollouts};
+use sama_learn::phase2::{
+    rollout, rollouts, run_phase2, Phase2Config, Phase2Loss, Rollouts, Sensitivity,
+};
 use sama_learn::weights::PolicyWeights;
 use sama_learn::SamaController;
 use sama_sim::{run_episode, Environment, EpisodeConfig};
@@ -62,9 +66,9 @@ fn rollouts_fly_sama_and_parallel_equals_serial() {
     ));
     let bytes: Arc<[u8]> = weights.to_safetensors().into();
     let seeds = [11u64, 12, 13];
-    let par = rollouts(&setup, &w.scenario, &bytes, &seeds, false, &|| {}).unwrap();
+    let par = rollouts(&setup, &w.scenario, &bytes, &seeds, false, false, &|| {}).unwrap();
     for (s, p) in seeds.iter().zip(&par) {
-        let one = rollout(&setup, &w.scenario, &bytes, *s, false).unwrap();
+        let one = rollout(&setup, &w.scenario, &bytes, *s, false, false).unwrap();
         assert_eq!(one.data, p.data);
         assert_eq!(one.z_hat, p.z_hat);
         assert_eq!(one.summary, p.summary);
@@ -112,22 +116,31 @@ impl Progress for StopMidway {
     }
 }
 
+fn stop_in(iteration: usize) -> StopMidway {
+    StopMidway {
+        stop_iteration: iteration,
+        steps_seen: AtomicUsize::new(0),
+        iterations: AtomicUsize::new(0),
+    }
+}
+
+/// Phase 2 of `cfg` (seed 5) on `base`, uninterrupted.
+fn uninterrupted(
+    w: &World,
+    cfg: &Phase2Config,
+    base: &PolicyWeights,
+) -> sama_learn::phase2::Phase2Outcome {
+    let mut store = MemoryStore::default();
+    run_phase2(&w.setup(), cfg, base, 5, &w.scenario, &mut store, &Quiet).unwrap()
+}
+
 #[test]
 fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
     let w = world();
     let setup = w.setup();
     let base = base(&w);
     let cfg = small();
-    let straight = run_phase2(
-        &setup,
-        &cfg,
-        &base,
-        5,
-        &w.scenario,
-        &mut MemoryStore::default(),
-        &Quiet,
-    )
-    .unwrap();
+    let straight = uninterrupted(&w, &cfg, &base);
     assert_eq!(straight.metrics.len(), 3);
     assert_eq!(straight.weights.pi, base.pi);
     assert_eq!(straight.weights.mu, base.mu);
@@ -143,24 +156,11 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         iterations: 0,
         ..small()
     };
-    let skipped = run_phase2(
-        &setup,
-        &none,
-        &base,
-        5,
-        &w.scenario,
-        &mut MemoryStore::default(),
-        &Quiet,
-    )
-    .unwrap();
+    let skipped = uninterrupted(&w, &none, &base);
     assert!(skipped.weights.phi.is_none() && skipped.metrics.is_empty());
 
     let mut store = MemoryStore::default();
-    let stop = StopMidway {
-        stop_iteration: 1,
-        steps_seen: AtomicUsize::new(0),
-        iterations: AtomicUsize::new(0),
-    };
+    let stop = stop_in(1);
     let err = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     let cp = store.latest_phase2.as_mut().unwrap();
@@ -195,4 +195,104 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
     };
     let err = run_phase2(&setup, &fewer, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("phase2.iterations"), "{err}");
+}
+
+#[test]
+fn pi_sensitivity_loss_has_a_metric_and_resumes_to_the_same_phi() {
+    let w = world();
+    let setup = w.setup();
+    let base = base(&w);
+    let cfg = Phase2Config {
+        loss: Phase2Loss::PiSensitivity,
+        ..small()
+    };
+    let straight = uninterrupted(&w, &cfg, &base);
+    let mse = uninterrupted(&w, &small(), &base);
+    assert!(
+        straight.weights.phi != mse.weights.phi,
+        "the loss changed nothing"
+    );
+
+    let mut store = MemoryStore::default();
+    let stop = stop_in(1);
+    let err = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &stop).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    // M = E[Jᵀ J] scaled to trace 8: symmetric, positive semi-definite, not the identity
+    let m = store
+        .latest_phase2
+        .as_ref()
+        .unwrap()
+        .metric
+        .clone()
+        .unwrap();
+    assert_eq!(m.len(), 64);
+    let trace: f32 = (0..8).map(|j| m[9 * j]).sum();
+    assert!((trace - 8.0).abs() < 1e-4, "trace {trace}");
+    for j in 0..8 {
+        for k in 0..8 {
+            assert!((m[8 * j + k] - m[8 * k + j]).abs() < 1e-5);
+        }
+        // every principal 2 × 2 minor is ≥ 0 (a Gram matrix's are)
+        for k in 0..8 {
+            let minor = m[9 * j] * m[9 * k] - m[8 * j + k] * m[8 * k + j];
+            assert!(minor >= -1e-4, "minor ({j}, {k}) = {minor}");
+        }
+    }
+    assert!((0..64).any(|i| i % 9 != 0 && m[i].abs() > 1e-3));
+    // the MSE's config on this checkpoint is refused and names the field
+    let err = run_phase2(&setup, &small(), &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    assert!(err.to_string().contains("loss"), "{err}");
+    let resumed = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap();
+    assert!(
+        resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
+        "resumed phi differs"
+    );
+    // a policy that does not depend on z where it flew gives the MSE back
+    assert_eq!(
+        Sensitivity::metric(std::iter::empty()),
+        (0..64)
+            .map(|i| if i % 9 == 0 { 1.0 } else { 0.0 })
+            .collect::<Vec<f32>>()
+    );
+}
+
+#[test]
+fn metric_loss_is_the_mse_weighted_by_m() {
+    let w = sama_learn::weights::PhiWeights::init(18, 8, &mut sama_sim::process::seeded_rng(4, 4));
+    let (n, b, d) = (2, 4, 18);
+    let rows: Vec<f32> = (0..n * (b + PHI_SPAN - 1) * d)
+        .map(|i| ((i * 37 % 101) as f32 / 101.0) - 0.5)
+        .collect();
+    let z: Vec<f32> = (0..n * b * 8).map(|i| (i % 7) as f32 * 0.3 - 1.0).collect();
+    let loss = |m: Option<Vec<f32>>| {
+        let mut t = PhiTrainer::new(&w, 1e-3, None).unwrap();
+        if let Some(m) = m {
+            t.set_metric(&m, 8);
+        }
+        t.step(rows.clone(), n, d, z.clone())
+    };
+    let eye = |s: f32| (0..64).map(|i| if i % 9 == 0 { s } else { 0.0 }).collect();
+    let mse = loss(None);
+    assert!((loss(Some(eye(1.0))) - mse).abs() < 1e-6 * mse);
+    assert!((loss(Some(eye(3.0))) - 3.0 * mse).abs() < 1e-5 * mse);
+    // M that weighs only the first latent by 8: the mean of (ẑ₁ − z₁)² over the windows
+    let device = sama_learn::net::training_device();
+    let net = sama_learn::net::PhiNet::from_weights(&w, &device);
+    let x = burn::tensor::Tensor::<3>::from_data(
+        burn::tensor::TensorData::new(rows.clone(), [n, b + PHI_SPAN - 1, d]),
+        &device,
+    );
+    let z_hat: Vec<f32> = net
+        .forward_chunks(x)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let want = (0..n * b)
+        .map(|i| ((z_hat[8 * i] - z[8 * i]) as f64).powi(2))
+        .sum::<f64>()
+        / (n * b) as f64;
+    let mut first = vec![0.0; 64];
+    first[0] = 8.0;
+    let got = loss(Some(first));
+    assert!((got - want).abs() < 1e-5 * want, "{got} against {want}");
 }
