@@ -358,6 +358,8 @@ impl ReproduceDir {
                 if let Some(lr) = p2.get("learning_rate").cloned() {
                     p2.entry("learning_rate_final").or_insert(lr);
                 }
+                // written before Phase 2's loss was weighted by pi's sensitivity (session 16)
+                p2.entry("loss").or_insert_with(|| "mse".into());
             }
             let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {

@@ -4,8 +4,9 @@
 //! Each of `iterations` iterations flies `rollouts_per_iteration` 10 s episodes of the training
 //! environment in parallel, records every 2 ms step's history row u_t = (x_t, a_t) (normalized)
 //! and target z_t = mu(e_t), adds them to the aggregated rollouts, and takes
-//! `updates_per_iteration` Adam steps on the MSE ‖ẑ_t − z_t‖² (or, opt-in, on (ẑ_t − z_t)ᵀ M
-//! (ẑ_t − z_t) with M from pi's sensitivity to z, [`Phase2Loss`]). Iteration 0 flies with the true
+//! `updates_per_iteration` Adam steps on (ẑ_t − z_t)ᵀ M (ẑ_t − z_t), M from pi's sensitivity
+//! to z (the default since session 16), or on the paper's MSE ‖ẑ_t − z_t‖² ([`Phase2Loss`]).
+//! Iteration 0 flies with the true
 //! z (β = 1: phi is still random, as in Phase 1's first demonstration); every later iteration
 //! flies with ẑ from the current phi (β = 0). Each iteration ends with an evaluation of `sama`
 //! on fixed realizations (APE, robustness, R² of ẑ) and a checkpoint.
@@ -62,20 +63,20 @@ pub struct Phase2Config {
     /// of eq. 8 on the nominal mass, [`PhiInput::PairsForce`]) or `pairs` (the paper's (x, a)).
     #[serde(with = "crate::features::phi_input_serde")]
     pub phi_input: PhiInput,
-    /// Phase 2's loss: `mse` (the paper's ‖ẑ − z‖²) or `pi-sensitivity` ((ẑ − z)ᵀ M (ẑ − z)
-    /// with M = E[Jᵀ J], J = ∂pi/∂z [N per unit of z] on the steps of iteration 0's rollouts,
-    /// scaled to trace 8; docs/adaptation.md).
+    /// Phase 2's loss: `pi-sensitivity` (default since session 16: (ẑ − z)ᵀ M (ẑ − z) with
+    /// M = ½ (I + M̂), M̂ = E[Jᵀ J] for J = ∂pi/∂z [N per unit of z] on the steps of iteration
+    /// 0's rollouts scaled to trace 8; [`Sensitivity::metric`], docs/adaptation.md) or `mse`
+    /// (the paper's ‖ẑ − z‖²; a run or reproduction written before, without the key, keeps it).
     pub loss: Phase2Loss,
 }
 
 /// The regression loss of Phase 2 ([`Phase2Config::loss`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Phase2Loss {
     /// ‖ẑ − z‖² (paper §III-B).
-    #[default]
     Mse,
-    /// (ẑ − z)ᵀ M (ẑ − z), M the mean of Jᵀ J over pi's Jacobian J = ∂pi/∂z.
+    /// (ẑ − z)ᵀ M (ẑ − z), M = ½ (I + M̂), M̂ the mean of Jᵀ J over pi's Jacobian J = ∂pi/∂z.
     PiSensitivity,
 }
 
@@ -97,7 +98,7 @@ impl Default for Phase2Config {
             learning_rate_final: Some(1e-4),
             eval_episodes: 10,
             phi_input: PhiInput::PairsForce,
-            loss: Phase2Loss::Mse,
+            loss: Phase2Loss::PiSensitivity,
         }
     }
 }
@@ -366,9 +367,10 @@ impl Sensitivity {
         self.count += 1;
     }
 
-    /// The loss's M of [`Phase2Loss::PiSensitivity`]: the mean Jᵀ J over all of `parts`, scaled
-    /// to trace 8 (the MSE's, so that the learning rate means the same), row-major; the identity
-    /// (the MSE) if pi did not depend on z anywhere.
+    /// The loss's M of [`Phase2Loss::PiSensitivity`], row-major: ½ (I + M̂), M̂ the mean Jᵀ J
+    /// over all of `parts` scaled to trace 8 (the MSE's, so that the learning rate means the
+    /// same; M̂ alone neglects directions of z that matter outside the training ranges,
+    /// docs/adaptation.md); the identity (the MSE) if pi did not depend on z anywhere.
     pub fn metric<'a>(parts: impl IntoIterator<Item = &'a Sensitivity>) -> Vec<f32> {
         let mut total = Sensitivity::new();
         for p in parts {
@@ -386,7 +388,11 @@ impl Sensitivity {
         total
             .sum
             .iter()
-            .map(|v| (v * N_LATENT as f64 / trace) as f32)
+            .enumerate()
+            .map(|(k, v)| {
+                let eye = if k % (N_LATENT + 1) == 0 { 1.0 } else { 0.0 };
+                (0.5 * (eye + v * N_LATENT as f64 / trace)) as f32
+            })
             .collect()
     }
 }

@@ -226,8 +226,11 @@ impl RunDir {
             ));
         }
         let mut config: TrainConfig = parse_toml(&text, &file)?;
-        if final_rate_unset(&text) {
+        if phase2_lacks(&text, "learning_rate_final") {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
+        }
+        if phase2_lacks(&text, "loss") {
+            config.phase2.loss = crate::phase2::Phase2Loss::Mse;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -521,14 +524,15 @@ impl Phase2Store for RunDir {
     }
 }
 
-/// A run's own `config.toml` is fully resolved, so a `[phase2]` without `learning_rate_final`
-/// was written before the rate fell by default (session 13) and means a constant rate: it is
-/// read so, and a resumed run goes on as it began.
-fn final_rate_unset(text: &str) -> bool {
+/// A run's own `config.toml` is fully resolved, so a `[phase2]` without `key` was written
+/// before that key had a default other than what the run was trained with: without
+/// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
+/// 16) the MSE. It is read so, and a resumed run goes on as it began.
+fn phase2_lacks(text: &str, key: &str) -> bool {
     text.parse::<toml::Table>().is_ok_and(|t| {
         t.get("phase2")
             .and_then(|v| v.as_table())
-            .is_some_and(|p2| !p2.contains_key("learning_rate_final"))
+            .is_some_and(|p2| !p2.contains_key(key))
     })
 }
 
@@ -537,10 +541,10 @@ mod tests {
     use super::RunDir;
     use crate::run::TrainConfig;
 
-    /// A run's `config.toml` from before the falling rate reads as the constant rate it was
-    /// trained with; one written now reads as written.
+    /// A run's `config.toml` from before the falling rate and the weighted loss reads as the
+    /// constant rate and the MSE it was trained with; one written now reads as written.
     #[test]
-    fn a_run_config_without_the_final_rate_means_a_constant_rate() {
+    fn a_run_config_without_newer_keys_reads_as_it_was_trained() {
         let root = std::env::temp_dir().join(format!("sama-run-rate-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         let now = TrainConfig::defaults();
@@ -549,7 +553,7 @@ mod tests {
         let text = std::fs::read_to_string(run.config_path()).unwrap();
         let old: String = text
             .lines()
-            .filter(|l| !l.starts_with("learning_rate_final"))
+            .filter(|l| !l.starts_with("learning_rate_final") && !l.starts_with("loss"))
             .map(|l| format!("{l}\n"))
             .collect();
         assert_ne!(old, text, "the default writes the key");
@@ -559,10 +563,12 @@ mod tests {
             read.phase2.learning_rate_final,
             Some(now.phase2.learning_rate)
         );
+        assert_eq!(read.phase2.loss, crate::phase2::Phase2Loss::Mse);
         assert_eq!(read.phase1, now.phase1);
-        // straight through serde, the same file would take the new default
+        // straight through serde, the same file would take the new defaults
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
+        assert_eq!(naive.phase2.loss, crate::phase2::Phase2Loss::PiSensitivity);
         std::fs::remove_dir_all(&root).unwrap();
     }
 

@@ -198,16 +198,18 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
 }
 
 #[test]
-fn pi_sensitivity_loss_has_a_metric_and_resumes_to_the_same_phi() {
+fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
     let w = world();
     let setup = w.setup();
     let base = base(&w);
-    let cfg = Phase2Config {
-        loss: Phase2Loss::PiSensitivity,
+    let cfg = small();
+    assert_eq!(cfg.loss, Phase2Loss::PiSensitivity, "the default");
+    let mse_cfg = Phase2Config {
+        loss: Phase2Loss::Mse,
         ..small()
     };
     let straight = uninterrupted(&w, &cfg, &base);
-    let mse = uninterrupted(&w, &small(), &base);
+    let mse = uninterrupted(&w, &mse_cfg, &base);
     assert!(
         straight.weights.phi != mse.weights.phi,
         "the loss changed nothing"
@@ -217,7 +219,8 @@ fn pi_sensitivity_loss_has_a_metric_and_resumes_to_the_same_phi() {
     let stop = stop_in(1);
     let err = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
-    // M = E[Jᵀ J] scaled to trace 8: symmetric, positive semi-definite, not the identity
+    // M = ½ (I + M̂), M̂ = E[Jᵀ J] scaled to trace 8: symmetric, positive definite with a
+    // diagonal ≥ ½, trace 8, not the identity
     let m = store
         .latest_phase2
         .as_ref()
@@ -229,6 +232,7 @@ fn pi_sensitivity_loss_has_a_metric_and_resumes_to_the_same_phi() {
     let trace: f32 = (0..8).map(|j| m[9 * j]).sum();
     assert!((trace - 8.0).abs() < 1e-4, "trace {trace}");
     for j in 0..8 {
+        assert!(m[9 * j] >= 0.5 - 1e-6, "M[{j}, {j}] = {}", m[9 * j]);
         for k in 0..8 {
             assert!((m[8 * j + k] - m[8 * k + j]).abs() < 1e-5);
         }
@@ -240,7 +244,7 @@ fn pi_sensitivity_loss_has_a_metric_and_resumes_to_the_same_phi() {
     }
     assert!((0..64).any(|i| i % 9 != 0 && m[i].abs() > 1e-3));
     // the MSE's config on this checkpoint is refused and names the field
-    let err = run_phase2(&setup, &small(), &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    let err = run_phase2(&setup, &mse_cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("loss"), "{err}");
     let resumed = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap();
     assert!(
