@@ -226,10 +226,11 @@ impl RunDir {
             ));
         }
         let mut config: TrainConfig = parse_toml(&text, &file)?;
-        if phase2_lacks(&text, "learning_rate_final") {
+        let lacks = phase2_keys_lacking(&text, ["learning_rate_final", "loss"]);
+        if lacks[0] {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
         }
-        if phase2_lacks(&text, "loss") {
+        if lacks[1] {
             config.phase2.loss = crate::phase2::Phase2Loss::Mse;
         }
         config.validate(&file)?;
@@ -524,16 +525,17 @@ impl Phase2Store for RunDir {
     }
 }
 
-/// A run's own `config.toml` is fully resolved, so a `[phase2]` without `key` was written
+/// A run's own `config.toml` is fully resolved, so a `[phase2]` without a key was written
 /// before that key had a default other than what the run was trained with: without
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
-/// 16) the MSE. It is read so, and a resumed run goes on as it began.
-fn phase2_lacks(text: &str, key: &str) -> bool {
-    text.parse::<toml::Table>().is_ok_and(|t| {
-        t.get("phase2")
-            .and_then(|v| v.as_table())
-            .is_some_and(|p2| !p2.contains_key(key))
-    })
+/// 16) the MSE. It is read so, and a resumed run goes on as it began. One parse for all `keys`.
+fn phase2_keys_lacking<const N: usize>(text: &str, keys: [&str; N]) -> [bool; N] {
+    let table = text.parse::<toml::Table>().ok();
+    let p2 = table
+        .as_ref()
+        .and_then(|t| t.get("phase2"))
+        .and_then(|v| v.as_table());
+    keys.map(|key| p2.is_some_and(|p2| !p2.contains_key(key)))
 }
 
 #[cfg(test)]
