@@ -2,7 +2,9 @@
 //! one incremental phi step, median over 20 000 calls (no other dependency, so it also builds
 //! quickly with other RUSTFLAGS, e.g. `-C target-cpu=native`).
 //!
-//! `cargo run --release -p sama-policy --example time_act -- RUN_DIR/weights.safetensors`
+//! `cargo run --release -p sama-policy --example time_act -- RUN_DIR/weights.safetensors` (the
+//! portable kernel: SSE2 on x86-64), and with `--features std` (the AVX kernel where the CPU
+//! has it, as `sama` runs it).
 
 use std::time::Instant;
 
@@ -37,6 +39,26 @@ fn main() -> Result<(), String> {
     println!(
         "pi: {:.2} us",
         median_us(|| p.act(std::hint::black_box(&o), &z, &mut out))
+    );
+    // The memory floor: one pass over all the file's bytes (for an SA file, pi's weights and the
+    // normalization), summed as integers in 32 lanes, so that only the reading costs.
+    let floor = median_us(|| {
+        let mut acc = [0u32; 32];
+        for c in std::hint::black_box(&bytes[..]).as_chunks::<128>().0 {
+            for (i, a) in acc.iter_mut().enumerate() {
+                *a = a.wrapping_add(u32::from_le_bytes([
+                    c[4 * i],
+                    c[4 * i + 1],
+                    c[4 * i + 2],
+                    c[4 * i + 3],
+                ]));
+            }
+        }
+        std::hint::black_box(acc);
+    });
+    println!(
+        "reading the file's {} KB once: {floor:.2} us",
+        bytes.len() / 1024
     );
     if p.has_phi() {
         let mut h = Box::new(History::new());

@@ -13,6 +13,10 @@
 
 #![no_std]
 
+// Only for the run-time choice of the AVX kernel on x86-64 hosts (feature `std`).
+#[cfg(feature = "std")]
+extern crate std;
+
 mod json;
 mod net;
 mod phi;

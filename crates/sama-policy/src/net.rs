@@ -140,13 +140,39 @@ impl Dense {
         }
     }
 
+    /// y = W x + b (ReLU if `relu`): [`Dense::forward_portable`], compiled for AVX when the
+    /// `std` feature is on and the x86-64 CPU has it (checked at run time; the same bits).
+    #[inline]
+    pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: `forward_avx` requires AVX and nothing else; the CPU has it (just checked).
+            #[allow(unsafe_code)]
+            unsafe {
+                self.forward_avx(data, x, y, relu)
+            };
+            return;
+        }
+        self.forward_portable(data, x, y, relu);
+    }
+
+    /// [`Dense::forward_portable`] with 256-bit registers: the eight lanes of a row's
+    /// accumulator are one AVX register instead of two SSE2 ones, and the multiplications and
+    /// additions stay separate (no FMA), so every row has the same bits as on SSE2 (test).
+    /// Measured on pi (docs/benchmarks.md, session 17): 1.3–1.4× faster than SSE2.
+    #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
+    #[target_feature(enable = "avx")]
+    fn forward_avx(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        self.forward_portable(data, x, y, relu);
+    }
+
     /// y = W x + b (ReLU if `relu`). Each row is summed in eight lanes over the inputs in
     /// blocks of eight, then the lanes in order, then the remaining inputs. [`ROWS`] rows go
     /// together, so each block of x is loaded once for all of them, and their accumulators are
     /// independent chains of additions the CPU can overlap (the arithmetic of each row is the
     /// same as alone: the same bits for any grouping).
-    #[inline]
-    pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+    #[inline(always)]
+    fn forward_portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         let mut o = 0;
         while o + ROWS <= self.n_out {
             self.rows::<ROWS>(data, x, y, o, relu);
@@ -736,6 +762,31 @@ mod tests {
     extern crate std;
     use super::{Dense, F32s, ROWS};
     use std::vec::Vec;
+
+    /// The kernel chosen at run time (AVX on an x86-64 CPU that has it, with the `std`
+    /// feature) gives the bits of the portable one.
+    #[test]
+    fn the_kernel_chosen_at_run_time_gives_the_portable_bits() {
+        for (n_in, n_out) in [(13, 11), (320, 256), (256, 256), (256, 6)] {
+            let vals: Vec<f32> = (0..n_in * n_out + n_out)
+                .map(|i| (i as f32 * 0.618).sin() * 0.3)
+                .collect();
+            let data: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let d = Dense {
+                n_in,
+                n_out,
+                w: F32s(0),
+                b: F32s(4 * n_in * n_out),
+            };
+            let x: Vec<f32> = (0..n_in).map(|i| (i as f32 * 0.37).cos() * 3.0).collect();
+            let mut chosen = std::vec![0.0f32; n_out];
+            let mut portable = std::vec![0.0f32; n_out];
+            d.forward(&data, &x, &mut chosen, false);
+            d.forward_portable(&data, &x, &mut portable, false);
+            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&chosen), bits(&portable), "{n_in} → {n_out}");
+        }
+    }
 
     /// Rows taken [`ROWS`] at a time give the bits of rows taken one at a time, for widths
     /// with and without a remainder of inputs (n_in % 8) and of rows (n_out % ROWS).
