@@ -763,28 +763,39 @@ mod tests {
     use super::{Dense, F32s, ROWS};
     use std::vec::Vec;
 
+    /// A layer n_in → n_out with made-up weights and bias, the bytes it reads, and an input.
+    fn layer(n_in: usize, n_out: usize) -> (Dense, Vec<u8>, Vec<f32>) {
+        let vals: Vec<f32> = (0..n_in * n_out + n_out)
+            .map(|i| (i as f32 * 0.618).sin() * 0.3)
+            .collect();
+        let data = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let d = Dense {
+            n_in,
+            n_out,
+            w: F32s(0),
+            b: F32s(4 * n_in * n_out),
+        };
+        let x = (0..n_in).map(|i| (i as f32 * 0.37).cos() * 3.0).collect();
+        (d, data, x)
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|f| f.to_bits()).collect()
+    }
+
     /// The kernel chosen at run time (AVX on an x86-64 CPU that has it, with the `std`
     /// feature) gives the bits of the portable one.
     #[test]
     fn the_kernel_chosen_at_run_time_gives_the_portable_bits() {
         for (n_in, n_out) in [(13, 11), (320, 256), (256, 256), (256, 6)] {
-            let vals: Vec<f32> = (0..n_in * n_out + n_out)
-                .map(|i| (i as f32 * 0.618).sin() * 0.3)
-                .collect();
-            let data: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
-            let d = Dense {
-                n_in,
-                n_out,
-                w: F32s(0),
-                b: F32s(4 * n_in * n_out),
-            };
-            let x: Vec<f32> = (0..n_in).map(|i| (i as f32 * 0.37).cos() * 3.0).collect();
-            let mut chosen = std::vec![0.0f32; n_out];
-            let mut portable = std::vec![0.0f32; n_out];
-            d.forward(&data, &x, &mut chosen, false);
-            d.forward_portable(&data, &x, &mut portable, false);
-            let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&chosen), bits(&portable), "{n_in} → {n_out}");
+            let (d, data, x) = layer(n_in, n_out);
+            for relu in [false, true] {
+                let mut chosen = std::vec![0.0f32; n_out];
+                let mut portable = std::vec![0.0f32; n_out];
+                d.forward(&data, &x, &mut chosen, relu);
+                d.forward_portable(&data, &x, &mut portable, relu);
+                assert_eq!(bits(&chosen), bits(&portable), "{n_in} → {n_out}");
+            }
         }
     }
 
@@ -793,25 +804,14 @@ mod tests {
     #[test]
     fn grouped_rows_equal_single_rows_bit_for_bit() {
         for (n_in, n_out) in [(5, 3), (8, 7), (13, 11), (18, 32), (312, 256), (256, 6)] {
-            let vals: Vec<f32> = (0..n_in * n_out + n_out)
-                .map(|i| (i as f32 * 0.618).sin() * 0.3)
-                .collect();
-            let data: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
-            let d = Dense {
-                n_in,
-                n_out,
-                w: F32s(0),
-                b: F32s(4 * n_in * n_out),
-            };
-            let x: Vec<f32> = (0..n_in).map(|i| (i as f32 * 0.37).cos()).collect();
+            let (d, data, x) = layer(n_in, n_out);
             for relu in [false, true] {
                 let mut grouped = std::vec![0.0f32; n_out];
-                d.forward(&data, &x, &mut grouped, relu);
+                d.forward_portable(&data, &x, &mut grouped, relu);
                 let mut single = std::vec![0.0f32; n_out];
                 for o in 0..n_out {
                     d.rows::<1>(&data, &x, &mut single, o, relu);
                 }
-                let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
                 assert_eq!(
                     bits(&grouped),
                     bits(&single),
