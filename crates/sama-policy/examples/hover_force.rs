@@ -1,6 +1,6 @@
 //! Pi's hover thrust against a steady horizontal force (a diagnostic, docs/adaptation.md).
 //!
-//! For F = 0 … 8 N along +y_W on the nominal vehicle, at rest on the reference with the roll
+//! For F = 0 … 8 N along +y_W on the nominal vehicle (the midpoints of Table I), at rest on the reference with the roll
 //! that balances F (tan φ = F / m g), with z = mu(e) for that e: pi's rotor thrusts, and the net
 //! force they leave on the vehicle, (T sin φ − F, T cos φ − m g), where the expert's static
 //! answer leaves none.
@@ -29,8 +29,8 @@ fn main() -> Result<(), String> {
         x[2] = 1.0;
         x[6] = phi;
         let mut window = [0.0f32; N_REF];
-        for k in 0..N_REF / 12 {
-            window[12 * k + 2] = 1.0;
+        for k in 0..N_REF / N_STATE {
+            window[N_STATE * k + 2] = 1.0;
         }
         let mut o = [0.0f32; N_OBS];
         observation(&x, &window, p.ref_frame(), &mut o);

@@ -159,7 +159,7 @@ impl Dense {
     /// [`Dense::forward_portable`] with 256-bit registers: the eight lanes of a row's
     /// accumulator are one AVX register instead of two SSE2 ones, and the multiplications and
     /// additions stay separate (no FMA), so every row has the same bits as on SSE2 (test).
-    /// Measured on pi (docs/benchmarks.md, session 17): 1.3–1.4× faster than SSE2.
+    /// Measured on pi (docs/benchmarks.md, session 17): 1.35–1.5× faster than SSE2.
     #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
     #[target_feature(enable = "avx")]
     fn forward_avx(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
