@@ -1,9 +1,9 @@
 //! Pi's hover thrust against a steady horizontal force (a diagnostic, docs/adaptation.md).
 //!
-//! For F = 0 … 8 N along +y_W on the nominal vehicle (the midpoints of Table I), at rest on the reference with the roll
-//! that balances F (tan φ = F / m g), with z = mu(e) for that e: pi's rotor thrusts, and the net
-//! force they leave on the vehicle, (T sin φ − F, T cos φ − m g), where the expert's static
-//! answer leaves none.
+//! For F = 0 … 8 N along +y_W on the nominal vehicle (the midpoints of Table I), at rest on the
+//! reference with the roll that balances F (tan φ = F / m g), with z = mu(e) for that e: pi's
+//! rotor thrusts, and the net force they leave on the vehicle, (T sin φ − F, T cos φ − m g),
+//! where the expert's static answer leaves none.
 //!
 //! `cargo run --release -p sama-policy --example hover_force -- RUN_DIR/weights.safetensors`
 
