@@ -22,6 +22,7 @@ use std::time::Instant;
 
 use rand::RngCore;
 use rayon::prelude::*;
+use sama_policy::PHI_MAX_ROTORS;
 use sama_sim::process::seeded_rng;
 use sama_sim::{
     run_episode, Access, Controller, Environment, EpisodeConfig, EpisodeSummary, Observation,
@@ -346,9 +347,9 @@ impl Sensitivity {
     /// Adds Jᵀ J at observation `o` and latent `z`.
     fn add(&mut self, policy: &sama_policy::Policy<Arc<[u8]>>, o: &[f32], z: &[f32; N_LATENT]) {
         let n_act = policy.n_act();
-        let (mut a0, mut a) = (vec![0.0f32; n_act], vec![0.0f32; n_act]);
+        let (mut a0, mut a) = ([0.0f32; PHI_MAX_ROTORS], [0.0f32; PHI_MAX_ROTORS]);
         policy.act(o, z, &mut a0);
-        let mut jac = vec![0.0f64; n_act * N_LATENT];
+        let mut jac = [0.0f64; PHI_MAX_ROTORS * N_LATENT];
         for j in 0..N_LATENT {
             let mut zj = *z;
             zj[j] += SENSITIVITY_DZ;
@@ -379,20 +380,16 @@ impl Sensitivity {
             }
             total.count += p.count;
         }
+        let eye = |k: usize| if k % (N_LATENT + 1) == 0 { 1.0 } else { 0.0 };
         let trace: f64 = (0..N_LATENT).map(|j| total.sum[j * (N_LATENT + 1)]).sum();
         if total.count == 0 || !trace.is_finite() || trace <= 0.0 {
-            return (0..N_LATENT * N_LATENT)
-                .map(|k| if k % (N_LATENT + 1) == 0 { 1.0 } else { 0.0 })
-                .collect();
+            return (0..N_LATENT * N_LATENT).map(|k| eye(k) as f32).collect();
         }
         total
             .sum
             .iter()
             .enumerate()
-            .map(|(k, v)| {
-                let eye = if k % (N_LATENT + 1) == 0 { 1.0 } else { 0.0 };
-                (0.5 * (eye + v * N_LATENT as f64 / trace)) as f32
-            })
+            .map(|(k, v)| (0.5 * (eye(k) + v * N_LATENT as f64 / trace)) as f32)
             .collect()
     }
 }
