@@ -33,7 +33,7 @@ fn deserialize_named<'de, D: serde::Deserializer<'de>, T>(
     })
 }
 
-/// `ref_frame` in config files: `"heading"`, `"relative"` or `"absolute"`.
+/// `ref_frame` in config files: `"heading"`, `"heading-local"`, `"relative"` or `"absolute"`.
 pub(crate) mod ref_frame_serde {
     use super::RefFrame;
     use serde::{Deserializer, Serializer};
@@ -47,7 +47,7 @@ pub(crate) mod ref_frame_serde {
             d,
             RefFrame::parse,
             "ref_frame",
-            "heading, relative or absolute",
+            "heading, heading-local, relative or absolute",
         )
     }
 }

@@ -487,7 +487,7 @@ impl PolicyWeights {
             werr(
                 file,
                 format!(
-                    "metadata `ref_frame` must be heading, relative or absolute, got `{frame}`"
+                    "metadata `ref_frame` must be heading, heading-local, relative or absolute, got `{frame}`"
                 ),
             )
         })?;

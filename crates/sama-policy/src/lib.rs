@@ -45,6 +45,10 @@ pub enum RefFrame {
     /// window's offsets and velocities, the vehicle's velocity) rotated by −ψ into the heading
     /// frame.
     Heading,
+    /// As [`RefFrame::Heading`], with the vehicle's own position p (world frame) left out (set
+    /// to 0): the expert's action does not depend on where the vehicle is, only on where it is
+    /// relative to the reference, which the window's offsets already give.
+    HeadingLocal,
     /// The window's positions minus the current position (velocities as they are).
     Relative,
     /// The window as the trajectory gives it (world frame).
@@ -56,6 +60,7 @@ impl RefFrame {
     pub fn as_str(&self) -> &'static str {
         match self {
             RefFrame::Heading => "heading",
+            RefFrame::HeadingLocal => "heading-local",
             RefFrame::Relative => "relative",
             RefFrame::Absolute => "absolute",
         }
@@ -63,9 +68,14 @@ impl RefFrame {
 
     /// The frame called `s`.
     pub fn parse(s: &str) -> Option<Self> {
-        [RefFrame::Heading, RefFrame::Relative, RefFrame::Absolute]
-            .into_iter()
-            .find(|f| f.as_str() == s)
+        [
+            RefFrame::Heading,
+            RefFrame::HeadingLocal,
+            RefFrame::Relative,
+            RefFrame::Absolute,
+        ]
+        .into_iter()
+        .find(|f| f.as_str() == s)
     }
 }
 
@@ -83,7 +93,10 @@ pub fn observation(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) 
             o[12 * k + j] -= x[j];
         }
     }
-    if frame == RefFrame::Heading {
+    if frame == RefFrame::HeadingLocal {
+        out[..3].fill(0.0);
+    }
+    if matches!(frame, RefFrame::Heading | RefFrame::HeadingLocal) {
         let (s, c) = libm_sincos(x[8]);
         let rotate = |v: &mut [f32]| {
             let (a, b) = (v[0], v[1]);
@@ -149,6 +162,29 @@ pub(crate) fn libm_sincos(a: f32) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     extern crate std;
+    use super::{observation, RefFrame, N_OBS, N_REF, N_STATE};
+
+    /// `heading-local` is `heading` with the vehicle's own position left out, and every frame
+    /// reads back from its name.
+    #[test]
+    fn heading_local_is_heading_without_the_position() {
+        let x: [f32; N_STATE] = core::array::from_fn(|i| 0.3 * i as f32 - 1.0);
+        let w: [f32; N_REF] = core::array::from_fn(|i| (i as f32 * 0.37).sin());
+        let (mut heading, mut local) = ([0.0f32; N_OBS], [0.0f32; N_OBS]);
+        observation(&x, &w, RefFrame::Heading, &mut heading);
+        observation(&x, &w, RefFrame::HeadingLocal, &mut local);
+        assert_eq!(local[..3], [0.0; 3]);
+        assert_eq!(local[3..], heading[3..]);
+        assert_eq!(heading[..3], x[..3]);
+        for f in [
+            RefFrame::Heading,
+            RefFrame::HeadingLocal,
+            RefFrame::Relative,
+            RefFrame::Absolute,
+        ] {
+            assert_eq!(RefFrame::parse(f.as_str()), Some(f));
+        }
+    }
 
     #[test]
     fn sincos_matches_std_to_f32_precision() {

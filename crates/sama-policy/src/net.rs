@@ -333,8 +333,10 @@ impl Layout {
                 "activation",
             ));
         }
-        let ref_frame = RefFrame::parse(frame)
-            .ok_or(err("must be heading, relative or absolute", "ref_frame"))?;
+        let ref_frame = RefFrame::parse(frame).ok_or(err(
+            "must be heading, heading-local, relative or absolute",
+            "ref_frame",
+        ))?;
         let phi_input =
             PhiInput::parse(phi_input).ok_or(err("must be pairs or pairs+force", "phi_input"))?;
 
