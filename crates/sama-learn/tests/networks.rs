@@ -2,7 +2,7 @@
 //! refused with the file and the rule.
 
 use burn::tensor::{Tensor, TensorData};
-use sama_learn::features::{RefFrame, N_ENV, N_OBS};
+use sama_learn::features::{RefFrame, N_ENV, N_OBS, N_STATE};
 use sama_learn::net::{training_device, PolicyNet};
 use sama_learn::weights::{Architecture, Normalizer, PolicyWeights};
 use sama_sim::process::{seeded_rng, uniform};
@@ -23,17 +23,39 @@ fn random(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// Observations with the reference window's attitudes and rates at 0, as
+/// `features::observation` builds them (`sama-policy` then leaves them out of pi's first layer).
+fn window_attitudes_zero(mut obs: Vec<f32>) -> Vec<f32> {
+    for (i, v) in obs.iter_mut().enumerate() {
+        if (i % N_OBS)
+            .checked_sub(N_STATE)
+            .is_some_and(|j| j % N_STATE >= 6)
+        {
+            *v = 0.0;
+        }
+    }
+    obs
+}
+
 /// The onboard forward pass (`sama-policy`, no_std, reading the safetensors bytes in place)
-/// equals burn's on the same weights.
+/// equals burn's on the same weights, with observations of any values and with the window's
+/// attitudes at 0 as flight gives them.
 #[test]
 fn onboard_forward_equals_burn() {
-    for latent in [8, 0] {
+    for (latent, as_flown) in [(8, false), (0, false), (8, true), (0, true)] {
+        let shape = |o: Vec<f32>| {
+            if as_flown {
+                window_attitudes_zero(o)
+            } else {
+                o
+            }
+        };
         let mut rng = seeded_rng(3, 0);
         let mut w = PolicyWeights::init(&arch(latent), RefFrame::Relative, "test", &mut rng);
-        w.obs_norm = Normalizer::fit(&random(50 * N_OBS, 7), N_OBS, &[0.0; N_OBS]);
+        w.obs_norm = Normalizer::fit(&shape(random(50 * N_OBS, 7)), N_OBS, &[0.0; N_OBS]);
         w.act_norm = Normalizer::fit(&random(50 * 6, 8), 6, &[0.0; 6]);
         let rows = 5;
-        let obs = random(rows * N_OBS, 1);
+        let obs = shape(random(rows * N_OBS, 1));
         let env = random(rows * N_ENV, 2);
         let device = training_device();
         let net = PolicyNet::from_weights(&w, &device);
@@ -64,7 +86,7 @@ fn onboard_forward_equals_burn() {
                 let d = (a[j] - b).abs();
                 assert!(
                     d < 1e-5 * b.abs().max(1.0),
-                    "latent {latent} row {r} out {j}: onboard {} burn {b}",
+                    "latent {latent} as flown {as_flown} row {r} out {j}: onboard {} burn {b}",
                     a[j]
                 );
             }

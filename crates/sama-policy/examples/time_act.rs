@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use sama_policy::{History, Policy, N_OBS};
+use sama_policy::{History, Policy, N_OBS, N_STATE};
 
 fn median_us(mut f: impl FnMut()) -> f64 {
     for _ in 0..2000 {
@@ -31,7 +31,13 @@ fn main() -> Result<(), String> {
         .ok_or("usage: time_act WEIGHTS.safetensors")?;
     let bytes = std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?;
     let p = Policy::from_bytes(&bytes[..]).map_err(|e| format!("{path}: {e}"))?;
-    let o: Vec<f32> = (0..N_OBS).map(|i| (i as f32 * 0.37).sin()).collect();
+    // an observation as `observation` builds it: the window's attitudes and rates are 0
+    let o: Vec<f32> = (0..N_OBS)
+        .map(|i| match i.checked_sub(N_STATE) {
+            Some(j) if j % N_STATE >= 6 => 0.0,
+            _ => (i as f32 * 0.37).sin(),
+        })
+        .collect();
     let x: Vec<f32> = (0..12).map(|i| (i as f32 * 0.7).cos()).collect();
     let a = vec![3.0f32; p.n_act()];
     let mut z = vec![0.0f32; p.n_latent()];

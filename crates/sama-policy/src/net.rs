@@ -11,6 +11,9 @@ use crate::{RefFrame, N_ENV, N_OBS, N_STATE};
 pub const MAX_WIDTH: usize = 512;
 /// Layers per network at most.
 const MAX_LAYERS: usize = 4;
+/// The entries of each reference-window point from which on it is 0 (attitudes and rates).
+#[cfg(feature = "std")]
+const WINDOW_ZERO_FROM: usize = 6;
 
 /// Why a weights file cannot be used. No allocation: the details are static text, the
 /// tensor's name where there is one (borrowed from the file), and for a tensor of the wrong
@@ -133,11 +136,7 @@ impl Dense {
                 f32::from_le_bytes([row[4 * i], row[4 * i + 1], row[4 * i + 2], row[4 * i + 3]]);
             s += w * x[i];
         }
-        if relu {
-            s.max(0.0)
-        } else {
-            s
-        }
+        activate(s, relu)
     }
 
     /// y = W x + b (ReLU if `relu`): [`Dense::forward_portable`], compiled for AVX when the
@@ -210,6 +209,16 @@ impl Dense {
     }
 }
 
+/// ReLU if `relu`.
+#[inline(always)]
+fn activate(s: f32, relu: bool) -> f32 {
+    if relu {
+        s.max(0.0)
+    } else {
+        s
+    }
+}
+
 /// Rows per pass of [`Dense::forward`]: 5 × 8 lanes of accumulators (ten 4-wide registers on
 /// x86-64's SSE2) is the most that stays in registers there. Measured (pi of SA, 312 → 256 →
 /// 256 → 6, `examples/time_act`, docs/benchmarks.md): 1 row 13.2 µs, 2 rows 12.5, 3 rows 11.5,
@@ -238,19 +247,172 @@ impl Mlp {
 
     /// y = mlp(x): ReLU after every layer but the last.
     fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32]) {
+        self.forward_from(0, data, x, y);
+    }
+
+    /// y from the input `x` of layer `first` (the activations of the layer before it).
+    fn forward_from(&self, first: usize, data: &[u8], x: &[f32], y: &mut [f32]) {
         let mut a = [0.0f32; MAX_WIDTH];
         let mut b = [0.0f32; MAX_WIDTH];
-        for i in 0..self.n {
+        for i in first..self.n {
             let l = self.layer(i);
             let last = i + 1 == self.n;
-            match (i, last) {
+            let k = i - first;
+            match (k, last) {
                 (0, true) => l.forward(data, x, y, false),
                 (0, false) => l.forward(data, x, &mut a, true),
-                (_, true) if i % 2 == 1 => l.forward(data, &a, y, false),
+                (_, true) if k % 2 == 1 => l.forward(data, &a, y, false),
                 (_, true) => l.forward(data, &b, y, false),
-                _ if i % 2 == 1 => l.forward(data, &a, &mut b, true),
+                _ if k % 2 == 1 => l.forward(data, &a, &mut b, true),
                 _ => l.forward(data, &b, &mut a, true),
             }
+        }
+    }
+}
+
+/// Pi's first layer without the inputs that are zero by construction, for hosts (feature
+/// `std`; it holds a copy of the weights it keeps). The reference window's attitude and rate
+/// entries (6…11 of each of its 25 points: `RefWindow` holds positions and velocities only)
+/// are 150 of pi's 312 + 8 inputs, and normalized by a mean of 0 they stay 0; a product with 0
+/// adds an exact zero to its lane, so leaving those inputs out gives the same bits as the full
+/// layer ([`Dense::forward_portable`]) as long as every lane keeps its own inputs in their
+/// order. The kept inputs of lane i (inputs i, i + 8, …) are packed step by step, zeros where a
+/// lane has run out (0 · 0 adds nothing either): for pi of `sama` 28 steps of eight instead of
+/// 40 (docs/benchmarks.md, session 18). A call where a left-out input is not 0 (a caller's
+/// window with attitudes) takes the full layer.
+#[cfg(feature = "std")]
+#[derive(Debug, Clone)]
+struct Packed {
+    n_out: usize,
+    /// Steps of eight lanes.
+    steps: usize,
+    /// The input read at each packed position (`steps` × 8); [`PAD`]: none.
+    index: std::vec::Vec<u16>,
+    /// The inputs left out.
+    skipped: std::vec::Vec<u16>,
+    /// Per row, the weights at the packed positions (0 where padded).
+    w: std::vec::Vec<[f32; 8]>,
+    b: F32s,
+}
+
+/// A packed position without an input ([`Packed::index`]).
+#[cfg(feature = "std")]
+const PAD: u16 = u16::MAX;
+
+#[cfg(feature = "std")]
+impl Packed {
+    /// `d` without the inputs `skip` names; None where there is nothing to gain (or `d`'s
+    /// inputs are not whole blocks of eight, which [`Dense::finish`] would read itself).
+    fn new(d: &Dense, data: &[u8], skip: impl Fn(usize) -> bool) -> Option<Packed> {
+        use std::vec::Vec;
+        if !d.n_in.is_multiple_of(8) || d.n_in > PAD as usize {
+            return None;
+        }
+        let lanes: Vec<Vec<u16>> = (0..8)
+            .map(|i| {
+                (i..d.n_in)
+                    .step_by(8)
+                    .filter(|&j| !skip(j))
+                    .map(|j| j as u16)
+                    .collect()
+            })
+            .collect();
+        let steps = lanes.iter().map(Vec::len).max().unwrap_or(0);
+        if steps >= d.n_in / 8 {
+            return None;
+        }
+        let index: Vec<u16> = (0..steps)
+            .flat_map(|s| lanes.iter().map(move |l| l.get(s).copied().unwrap_or(PAD)))
+            .collect();
+        let w = (0..d.n_out)
+            .flat_map(|o| {
+                let row = d.row(data, o);
+                index.as_chunks::<8>().0.iter().map(move |js| {
+                    js.map(|j| match j {
+                        PAD => 0.0,
+                        j => {
+                            let b = &row[4 * j as usize..4 * j as usize + 4];
+                            f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                        }
+                    })
+                })
+            })
+            .collect();
+        Some(Packed {
+            n_out: d.n_out,
+            steps,
+            index,
+            skipped: (0..d.n_in).filter(|&j| skip(j)).map(|j| j as u16).collect(),
+            w,
+            b: d.b,
+        })
+    }
+
+    /// y = W x + b (ReLU if `relu`) as [`Dense::forward`] computes it, if every left-out input
+    /// of `x` is 0 (else false, and `y` untouched).
+    fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) -> bool {
+        if self.skipped.iter().any(|&j| x[j as usize] != 0.0) {
+            return false;
+        }
+        let mut xp = [0.0f32; MAX_WIDTH];
+        for (p, &j) in xp.iter_mut().zip(&self.index) {
+            if j != PAD {
+                *p = x[j as usize];
+            }
+        }
+        #[cfg(all(target_arch = "x86_64", not(target_feature = "avx")))]
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: `forward_avx` requires AVX and nothing else; the CPU has it (just checked).
+            #[allow(unsafe_code)]
+            unsafe {
+                self.forward_avx(data, &xp, y, relu)
+            };
+            return true;
+        }
+        self.forward_portable(data, &xp, y, relu);
+        true
+    }
+
+    /// [`Packed::forward_portable`] compiled for AVX (as [`Dense::forward_avx`]).
+    #[cfg(all(target_arch = "x86_64", not(target_feature = "avx")))]
+    #[target_feature(enable = "avx")]
+    fn forward_avx(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
+        self.forward_portable(data, xp, y, relu);
+    }
+
+    /// The layer on the packed input `xp`, [`ROWS`] rows at a time.
+    #[inline(always)]
+    fn forward_portable(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
+        let mut o = 0;
+        while o + ROWS <= self.n_out {
+            self.rows::<ROWS>(data, xp, y, o, relu);
+            o += ROWS;
+        }
+        while o < self.n_out {
+            self.rows::<1>(data, xp, y, o, relu);
+            o += 1;
+        }
+    }
+
+    /// Rows `o..o + R`: each lane's products in the order of [`Dense::rows`], the lanes summed
+    /// as [`Dense::finish`] sums them.
+    #[inline(always)]
+    fn rows<const R: usize>(&self, data: &[u8], xp: &[f32], y: &mut [f32], o: usize, relu: bool) {
+        let w: [&[[f32; 8]]; R] =
+            core::array::from_fn(|r| &self.w[(o + r) * self.steps..(o + r + 1) * self.steps]);
+        let xb = &xp.as_chunks::<8>().0[..self.steps];
+        let mut acc = [[0.0f32; 8]; R];
+        for k in 0..self.steps {
+            let xc = &xb[k];
+            for r in 0..R {
+                let wc = &w[r][k];
+                for i in 0..8 {
+                    acc[r][i] += wc[i] * xc[i];
+                }
+            }
+        }
+        for (r, a) in acc.iter().enumerate() {
+            y[o + r] = activate(self.b.get(data, o + r) + a.iter().sum::<f32>(), relu);
         }
     }
 }
@@ -278,6 +440,9 @@ struct Layout {
     phi: Option<PhiLayout>,
     phi_input: PhiInput,
     ref_frame: RefFrame,
+    /// Pi's first layer without the window's zero entries (hosts).
+    #[cfg(feature = "std")]
+    pi_first: Option<Packed>,
 }
 
 impl Layout {
@@ -535,8 +700,21 @@ impl Layout {
                 })
             }
         };
+        // the window's attitude and rate entries, 0 by construction and kept 0 by a mean of 0
+        #[cfg(feature = "std")]
+        let pi_first = (pi.n > 1)
+            .then(|| {
+                Packed::new(pi.layer(0), data, |j| {
+                    (N_STATE..N_OBS).contains(&j)
+                        && (j - N_STATE) % N_STATE >= WINDOW_ZERO_FROM
+                        && obs.0.get(data, j) == 0.0
+                })
+            })
+            .flatten();
         Ok(Layout {
             data: header_end,
+            #[cfg(feature = "std")]
+            pi_first,
             obs,
             env: norm("norm.env.mean", "norm.env.std", N_ENV)?,
             act,
@@ -686,7 +864,22 @@ impl<B: AsRef<[u8]>> Policy<B> {
         }
         let nz = self.n_latent();
         input[N_OBS..N_OBS + nz].copy_from_slice(&z[..nz]);
-        self.layout.pi.forward(data, &input[..N_OBS + nz], out);
+        let input = &input[..N_OBS + nz];
+        #[cfg(feature = "std")]
+        if let Some(first) = &self.layout.pi_first {
+            let mut h = [0.0f32; MAX_WIDTH];
+            if first.forward(data, input, &mut h, true) {
+                self.layout.pi.forward_from(1, data, &h[..first.n_out], out);
+                self.denormalize(data, out);
+                return;
+            }
+        }
+        self.layout.pi.forward(data, input, out);
+        self.denormalize(data, out);
+    }
+
+    /// The thrusts [N] from pi's normalized outputs, in place.
+    fn denormalize(&self, data: &[u8], out: &mut [f32]) {
         for (i, a) in out[..self.n_act()].iter_mut().enumerate() {
             *a = self.layout.act.0.get(data, i) + self.layout.act.1.get(data, i) * *a;
         }
@@ -798,6 +991,38 @@ mod tests {
                 d.forward_portable(&data, &x, &mut portable, relu);
                 assert_eq!(bits(&chosen), bits(&portable), "{n_in} → {n_out}");
             }
+        }
+    }
+
+    /// Pi's first layer packed without the window's zero entries gives the bits of the full
+    /// layer where those inputs are 0 (SA's 312 inputs and `sama`'s 320, rows in and out of
+    /// groups of [`ROWS`]), in 27 and 28 steps of eight instead of 39 and 40, and declines a
+    /// call where one of them is not 0.
+    #[cfg(feature = "std")]
+    #[test]
+    fn the_packed_first_layer_gives_the_full_layers_bits() {
+        use super::{Packed, N_OBS, N_STATE, WINDOW_ZERO_FROM};
+        let zero =
+            |j: usize| (N_STATE..N_OBS).contains(&j) && (j - N_STATE) % N_STATE >= WINDOW_ZERO_FROM;
+        for (n_in, n_out, steps) in [(N_OBS, 256, 27), (N_OBS + 8, 256, 28), (N_OBS + 8, 33, 28)] {
+            let (d, data, mut x) = layer(n_in, n_out);
+            for (j, v) in x.iter_mut().enumerate() {
+                if zero(j) {
+                    *v = 0.0;
+                }
+            }
+            let p = Packed::new(&d, &data, zero).expect("320 inputs pack");
+            assert_eq!(p.steps, steps, "{n_in} inputs");
+            for relu in [false, true] {
+                let mut full = std::vec![0.0f32; n_out];
+                d.forward_portable(&data, &x, &mut full, relu);
+                let mut packed = std::vec![0.0f32; n_out];
+                assert!(p.forward(&data, &x, &mut packed, relu));
+                assert_eq!(bits(&packed), bits(&full), "{n_in} → {n_out}");
+            }
+            x[N_STATE + 12 * 3 + 7] = 0.5;
+            let mut y = std::vec![0.0f32; n_out];
+            assert!(!p.forward(&data, &x, &mut y, true));
         }
     }
 
