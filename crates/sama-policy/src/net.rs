@@ -139,30 +139,11 @@ impl Dense {
         activate(s, relu)
     }
 
-    /// y = W x + b (ReLU if `relu`): [`Dense::forward_portable`], compiled for AVX when the
-    /// `std` feature is on and the x86-64 CPU has it (checked at run time; the same bits).
+    /// y = W x + b (ReLU if `relu`): [`Dense::forward_portable`], compiled for AVX where the
+    /// CPU has it ([`run`]; the same bits).
     #[inline]
     pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
-        if std::is_x86_feature_detected!("avx") {
-            // SAFETY: `forward_avx` requires AVX and nothing else; the CPU has it (just checked).
-            #[allow(unsafe_code)]
-            unsafe {
-                self.forward_avx(data, x, y, relu)
-            };
-            return;
-        }
-        self.forward_portable(data, x, y, relu);
-    }
-
-    /// [`Dense::forward_portable`] with 256-bit registers: the eight lanes of a row's
-    /// accumulator are one AVX register instead of two SSE2 ones, and the multiplications and
-    /// additions stay separate (no FMA), so every row has the same bits as on SSE2 (test).
-    /// Measured on pi (docs/benchmarks.md, session 17): 1.35–1.5× faster than SSE2.
-    #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
-    #[target_feature(enable = "avx")]
-    fn forward_avx(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        self.forward_portable(data, x, y, relu);
+        run(self, data, x, y, relu);
     }
 
     /// y = W x + b (ReLU if `relu`). Each row is summed in eight lanes over the inputs in
@@ -206,6 +187,61 @@ impl Dense {
         for (r, a) in acc.iter().enumerate() {
             y[o + r] = self.finish(data, o + r, a, x, relu);
         }
+    }
+}
+
+/// A layer's forward pass as the target compiles it; [`run`] compiles it for AVX where the
+/// CPU has it. Implementations are `#[inline(always)]`, so that they inline into the AVX
+/// function.
+trait Kernel {
+    /// y = layer(x) (ReLU if `relu`).
+    fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool);
+}
+
+/// `k.portable(…)`, compiled for AVX when the `std` feature is on and the x86-64 CPU has it
+/// (checked at run time; the one `unsafe` call of the crate), else as the target compiles it.
+/// The eight lanes of a row's accumulator are then one 256-bit register instead of two SSE2
+/// ones, and the multiplications and additions stay separate (no FMA), so every row has the
+/// same bits as on SSE2 (test). Measured on pi (docs/benchmarks.md, session 17): 1.35–1.5×
+/// faster than SSE2.
+#[inline(always)]
+fn run<K: Kernel>(k: &K, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+    #[cfg(all(feature = "std", target_arch = "x86_64", not(target_feature = "avx")))]
+    if std::is_x86_feature_detected!("avx") {
+        #[target_feature(enable = "avx")]
+        fn avx<K: Kernel>(k: &K, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+            k.portable(data, x, y, relu);
+        }
+        // SAFETY: `avx` requires AVX and nothing else; the CPU has it (just checked).
+        #[allow(unsafe_code)]
+        unsafe {
+            avx(k, data, x, y, relu)
+        };
+        return;
+    }
+    k.portable(data, x, y, relu);
+}
+
+impl Kernel for Dense {
+    #[inline(always)]
+    fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        self.forward_portable(data, x, y, relu);
+    }
+}
+
+#[cfg(feature = "std")]
+impl Kernel for Packed {
+    #[inline(always)]
+    fn portable(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
+        self.forward_portable(data, xp, y, relu);
+    }
+}
+
+#[cfg(feature = "std")]
+impl Kernel for Columns {
+    #[inline(always)]
+    fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        self.forward_portable(data, x, y, relu);
     }
 }
 
@@ -360,24 +396,8 @@ impl Packed {
                 *p = x[j as usize];
             }
         }
-        #[cfg(all(target_arch = "x86_64", not(target_feature = "avx")))]
-        if std::is_x86_feature_detected!("avx") {
-            // SAFETY: `forward_avx` requires AVX and nothing else; the CPU has it (just checked).
-            #[allow(unsafe_code)]
-            unsafe {
-                self.forward_avx(data, &xp, y, relu)
-            };
-            return true;
-        }
-        self.forward_portable(data, &xp, y, relu);
+        run(self, data, &xp, y, relu);
         true
-    }
-
-    /// [`Packed::forward_portable`] compiled for AVX (as [`Dense::forward_avx`]).
-    #[cfg(all(target_arch = "x86_64", not(target_feature = "avx")))]
-    #[target_feature(enable = "avx")]
-    fn forward_avx(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
-        self.forward_portable(data, xp, y, relu);
     }
 
     /// The layer on the packed input `xp`, [`ROWS`] rows at a time.
@@ -417,6 +437,84 @@ impl Packed {
     }
 }
 
+/// Pi's second layer by columns, for hosts (feature `std`; it holds a transposed copy of W):
+/// its inputs are the first layer's ReLU outputs, about half of them exactly 0 in flight
+/// (52 % on heart + wind), and an input that is 0 adds an exact 0 to every row, so its column
+/// is skipped. Column j adds W[:, j] x_j into lane j mod 8 of every row's accumulator, inputs in
+/// their order, so each lane sums the products of [`Dense::rows`] in the same order: the same
+/// bits as [`Dense::forward_portable`] (test).
+#[cfg(feature = "std")]
+#[derive(Debug, Clone)]
+struct Columns {
+    n_in: usize,
+    n_out: usize,
+    /// Column j of W (the weights of input j for every row) at `j * n_out`.
+    wt: std::vec::Vec<f32>,
+    b: F32s,
+}
+
+/// The widest layer [`Columns`] computes (its accumulators are 8 × this on the stack).
+#[cfg(feature = "std")]
+const COLUMNS_MAX_OUT: usize = 256;
+
+#[cfg(feature = "std")]
+impl Columns {
+    /// `d` by columns; None if its inputs are not whole blocks of eight (which
+    /// [`Dense::finish`] would add after the lanes) or it is wider than [`COLUMNS_MAX_OUT`].
+    fn new(d: &Dense, data: &[u8]) -> Option<Columns> {
+        if !d.n_in.is_multiple_of(8) || d.n_out > COLUMNS_MAX_OUT {
+            return None;
+        }
+        let wt = (0..d.n_in)
+            .flat_map(|j| {
+                (0..d.n_out).map(move |o| {
+                    let b = &d.row(data, o)[4 * j..4 * j + 4];
+                    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                })
+            })
+            .collect();
+        Some(Columns {
+            n_in: d.n_in,
+            n_out: d.n_out,
+            wt,
+            b: d.b,
+        })
+    }
+
+    /// y = W x + b (ReLU if `relu`) as [`Dense::forward`] computes it.
+    fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        run(self, data, x, y, relu);
+    }
+
+    #[inline(always)]
+    fn forward_portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+        let n = self.n_out;
+        // the inputs that are not 0, in order (without a branch per input)
+        let mut live = [0u16; MAX_WIDTH];
+        let mut count = 0;
+        for (j, &v) in x[..self.n_in].iter().enumerate() {
+            live[count] = j as u16;
+            count += (v != 0.0) as usize;
+        }
+        let mut acc = [[0.0f32; COLUMNS_MAX_OUT]; 8];
+        for &j in &live[..count] {
+            let j = j as usize;
+            let v = x[j];
+            let col = &self.wt[j * n..(j + 1) * n];
+            for (a, w) in acc[j % 8][..n].iter_mut().zip(col) {
+                *a += w * v;
+            }
+        }
+        for o in 0..n {
+            let mut s = acc[0][o];
+            for lane in &acc[1..] {
+                s += lane[o];
+            }
+            y[o] = activate(self.b.get(data, o) + s, relu);
+        }
+    }
+}
+
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
 /// `Arc<[u8]>` or `Vec<u8>` on a host); the tensors are read in place. The layout (see
 /// `sama-learn`'s `weights` module): `pi.{0,2,4}.{weight,bias}`, `mu.{0,2}.*`,
@@ -443,6 +541,9 @@ struct Layout {
     /// Pi's first layer without the window's zero entries (hosts).
     #[cfg(feature = "std")]
     pi_first: Option<Packed>,
+    /// Pi's second layer by columns (hosts), where it is not the last.
+    #[cfg(feature = "std")]
+    pi_second: Option<Columns>,
 }
 
 impl Layout {
@@ -715,6 +816,10 @@ impl Layout {
             data: header_end,
             #[cfg(feature = "std")]
             pi_first,
+            #[cfg(feature = "std")]
+            pi_second: (pi.n > 2)
+                .then(|| Columns::new(pi.layer(1), data))
+                .flatten(),
             obs,
             env: norm("norm.env.mean", "norm.env.std", N_ENV)?,
             act,
@@ -869,7 +974,17 @@ impl<B: AsRef<[u8]>> Policy<B> {
         if let Some(first) = &self.layout.pi_first {
             let mut h = [0.0f32; MAX_WIDTH];
             if first.forward(data, input, &mut h, true) {
-                self.layout.pi.forward_from(1, data, &h[..first.n_out], out);
+                let h = &h[..first.n_out];
+                match &self.layout.pi_second {
+                    Some(second) => {
+                        let mut g = [0.0f32; MAX_WIDTH];
+                        second.forward(data, h, &mut g, true);
+                        self.layout
+                            .pi
+                            .forward_from(2, data, &g[..second.n_out], out);
+                    }
+                    None => self.layout.pi.forward_from(1, data, h, out),
+                }
                 self.denormalize(data, out);
                 return;
             }
@@ -1024,6 +1139,37 @@ mod tests {
             let mut y = std::vec![0.0f32; n_out];
             assert!(!p.forward(&data, &x, &mut y, true));
         }
+    }
+
+    /// Pi's second layer by columns, skipping the inputs that are 0, gives the bits of the
+    /// full layer, with ReLU-like inputs (every third one 0) and with none 0.
+    #[cfg(feature = "std")]
+    #[test]
+    fn the_layer_by_columns_gives_the_full_layers_bits() {
+        use super::Columns;
+        for (n_in, n_out) in [(256, 256), (64, 33), (8, 5)] {
+            let (d, data, x) = layer(n_in, n_out);
+            let sparse: Vec<f32> = x
+                .iter()
+                .enumerate()
+                .map(|(j, v)| if j % 3 == 0 { 0.0 } else { *v })
+                .collect();
+            let c = Columns::new(&d, &data).expect("whole blocks of eight");
+            for input in [&x, &sparse] {
+                for relu in [false, true] {
+                    let mut full = std::vec![0.0f32; n_out];
+                    d.forward_portable(&data, input, &mut full, relu);
+                    let mut by_columns = std::vec![0.0f32; n_out];
+                    c.forward(&data, input, &mut by_columns, relu);
+                    assert_eq!(bits(&by_columns), bits(&full), "{n_in} → {n_out}");
+                }
+            }
+        }
+        let (d, data, _) = layer(13, 11);
+        assert!(
+            Columns::new(&d, &data).is_none(),
+            "13 inputs: a tail after the lanes"
+        );
     }
 
     /// Rows taken [`ROWS`] at a time give the bits of rows taken one at a time, for widths
