@@ -486,6 +486,8 @@ impl Columns {
         run(self, data, x, y, relu);
     }
 
+    /// The columns of the inputs that are not 0, in input order, each into its lane of every
+    /// row; then each row's lanes summed in order as [`Dense::finish`] sums them.
     #[inline(always)]
     fn forward_portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         let n = self.n_out;
