@@ -2,7 +2,7 @@
 //! refused with the file and the rule.
 
 use burn::tensor::{Tensor, TensorData};
-use sama_learn::features::{RefFrame, N_ENV, N_OBS, N_STATE};
+use sama_learn::features::{RefFrame, N_ENV, N_OBS};
 use sama_learn::net::{training_device, PolicyNet};
 use sama_learn::weights::{Architecture, Normalizer, PolicyWeights};
 use sama_sim::process::{seeded_rng, uniform};
@@ -27,10 +27,7 @@ fn random(n: usize, seed: u64) -> Vec<f32> {
 /// `features::observation` builds them (`sama-policy` then leaves them out of pi's first layer).
 fn window_attitudes_zero(mut obs: Vec<f32>) -> Vec<f32> {
     for (i, v) in obs.iter_mut().enumerate() {
-        if (i % N_OBS)
-            .checked_sub(N_STATE)
-            .is_some_and(|j| j % N_STATE >= 6)
-        {
+        if sama_policy::zero_by_construction(i % N_OBS) {
             *v = 0.0;
         }
     }

@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use sama_policy::{History, Policy, N_OBS, N_STATE};
+use sama_policy::{zero_by_construction, History, Policy, N_OBS};
 
 fn median_us(mut f: impl FnMut()) -> f64 {
     for _ in 0..2000 {
@@ -33,9 +33,12 @@ fn main() -> Result<(), String> {
     let p = Policy::from_bytes(&bytes[..]).map_err(|e| format!("{path}: {e}"))?;
     // an observation as `observation` builds it: the window's attitudes and rates are 0
     let o: Vec<f32> = (0..N_OBS)
-        .map(|i| match i.checked_sub(N_STATE) {
-            Some(j) if j % N_STATE >= 6 => 0.0,
-            _ => (i as f32 * 0.37).sin(),
+        .map(|i| {
+            if zero_by_construction(i) {
+                0.0
+            } else {
+                (i as f32 * 0.37).sin()
+            }
         })
         .collect();
     let x: Vec<f32> = (0..12).map(|i| (i as f32 * 0.7).cos()).collect();

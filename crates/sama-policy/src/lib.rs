@@ -79,6 +79,13 @@ impl RefFrame {
     }
 }
 
+/// Whether entry `i` of the observation o is 0 by construction: the reference window's
+/// attitudes and rates (entries 6…11 of each of its points; a `RefWindow` holds positions and
+/// velocities only), in every [`RefFrame`].
+pub const fn zero_by_construction(i: usize) -> bool {
+    i >= N_STATE && i < N_OBS && (i - N_STATE) % N_STATE >= 6
+}
+
 /// Writes o = [x, x_ref] into `out` ([`N_OBS`]) from the state `x` ([`N_STATE`]) and the
 /// reference window `window` ([`N_REF`], 25 points × (p, v, 0…) row-major, world frame).
 pub fn observation(x: &[f32], window: &[f32], frame: RefFrame, out: &mut [f32]) {

@@ -11,9 +11,6 @@ use crate::{RefFrame, N_ENV, N_OBS, N_STATE};
 pub const MAX_WIDTH: usize = 512;
 /// Layers per network at most.
 const MAX_LAYERS: usize = 4;
-/// The entries of each reference-window point from which on it is 0 (attitudes and rates).
-#[cfg(feature = "std")]
-const WINDOW_ZERO_FROM: usize = 6;
 
 /// Why a weights file cannot be used. No allocation: the details are static text, the
 /// tensor's name where there is one (borrowed from the file), and for a tensor of the wrong
@@ -808,9 +805,7 @@ impl Layout {
         let pi_first = (pi.n > 1)
             .then(|| {
                 Packed::new(pi.layer(0), data, |j| {
-                    (N_STATE..N_OBS).contains(&j)
-                        && (j - N_STATE) % N_STATE >= WINDOW_ZERO_FROM
-                        && obs.0.get(data, j) == 0.0
+                    crate::zero_by_construction(j) && obs.0.get(data, j) == 0.0
                 })
             })
             .flatten();
@@ -1118,9 +1113,8 @@ mod tests {
     #[cfg(feature = "std")]
     #[test]
     fn the_packed_first_layer_gives_the_full_layers_bits() {
-        use super::{Packed, N_OBS, N_STATE, WINDOW_ZERO_FROM};
-        let zero =
-            |j: usize| (N_STATE..N_OBS).contains(&j) && (j - N_STATE) % N_STATE >= WINDOW_ZERO_FROM;
+        use super::{Packed, N_OBS, N_STATE};
+        use crate::zero_by_construction as zero;
         for (n_in, n_out, steps) in [(N_OBS, 256, 27), (N_OBS + 8, 256, 28), (N_OBS + 8, 33, 28)] {
             let (d, data, mut x) = layer(n_in, n_out);
             for (j, v) in x.iter_mut().enumerate() {
