@@ -136,32 +136,21 @@ impl Dense {
         activate(s, relu)
     }
 
-    /// y = W x + b (ReLU if `relu`): [`Dense::forward_portable`], compiled for AVX where the
-    /// CPU has it ([`run`]; the same bits).
+    /// y = W x + b (ReLU if `relu`): the row kernel ([`RowKernel`]), compiled for AVX where
+    /// the CPU has it ([`run`]; the same bits).
     #[inline]
     pub(crate) fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         run(self, data, x, y, relu);
     }
+}
 
-    /// y = W x + b (ReLU if `relu`). Each row is summed in eight lanes over the inputs in
-    /// blocks of eight, then the lanes in order, then the remaining inputs. [`ROWS`] rows go
-    /// together, so each block of x is loaded once for all of them, and their accumulators are
-    /// independent chains of additions the CPU can overlap (the arithmetic of each row is the
-    /// same as alone: the same bits for any grouping).
-    #[inline(always)]
-    fn forward_portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        let mut o = 0;
-        while o + ROWS <= self.n_out {
-            self.rows::<ROWS>(data, x, y, o, relu);
-            o += ROWS;
-        }
-        while o < self.n_out {
-            self.rows::<1>(data, x, y, o, relu);
-            o += 1;
-        }
+/// y = W x + b row by row: each row is summed in eight lanes over the inputs in blocks of eight,
+/// then the lanes in order, then the remaining inputs.
+impl RowKernel for Dense {
+    fn n_out(&self) -> usize {
+        self.n_out
     }
 
-    /// Rows `o..o + R` of [`Dense::forward`].
     #[inline(always)]
     fn rows<const R: usize>(&self, data: &[u8], x: &[f32], y: &mut [f32], o: usize, relu: bool) {
         let blocks = self.n_in / 8;
@@ -184,6 +173,31 @@ impl Dense {
         for (r, a) in acc.iter().enumerate() {
             y[o + r] = self.finish(data, o + r, a, x, relu);
         }
+    }
+}
+
+/// A layer computed row by row: `rows::<R>` writes rows `o..o + R` of y = W x + b.
+trait RowKernel {
+    /// Rows of the layer.
+    fn n_out(&self) -> usize;
+    /// Rows `o..o + R`.
+    fn rows<const R: usize>(&self, data: &[u8], x: &[f32], y: &mut [f32], o: usize, relu: bool);
+}
+
+/// Every row of `k`: [`ROWS`] rows together, so each block of x is loaded once for all of
+/// them and their accumulators are independent chains of additions the CPU can overlap (the
+/// arithmetic of each row is the same as alone: the same bits for any grouping), then the rest
+/// one at a time.
+#[inline(always)]
+fn by_row_groups<K: RowKernel>(k: &K, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+    let mut o = 0;
+    while o + ROWS <= k.n_out() {
+        k.rows::<ROWS>(data, x, y, o, relu);
+        o += ROWS;
+    }
+    while o < k.n_out() {
+        k.rows::<1>(data, x, y, o, relu);
+        o += 1;
     }
 }
 
@@ -222,7 +236,7 @@ fn run<K: Kernel>(k: &K, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
 impl Kernel for Dense {
     #[inline(always)]
     fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        self.forward_portable(data, x, y, relu);
+        by_row_groups(self, data, x, y, relu);
     }
 }
 
@@ -230,15 +244,7 @@ impl Kernel for Dense {
 impl Kernel for Packed {
     #[inline(always)]
     fn portable(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
-        self.forward_portable(data, xp, y, relu);
-    }
-}
-
-#[cfg(feature = "std")]
-impl Kernel for Columns {
-    #[inline(always)]
-    fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
-        self.forward_portable(data, x, y, relu);
+        by_row_groups(self, data, xp, y, relu);
     }
 }
 
@@ -308,7 +314,7 @@ impl Mlp {
 /// entries (6…11 of each of its 25 points: `RefWindow` holds positions and velocities only)
 /// are 150 of pi's 312 + 8 inputs, and normalized by a mean of 0 they stay 0; a product with 0
 /// adds an exact zero to its lane, so leaving those inputs out gives the same bits as the full
-/// layer ([`Dense::forward_portable`]) as long as every lane keeps its own inputs in their
+/// layer (`Dense`'s [`RowKernel`]) as long as every lane keeps its own inputs in their
 /// order. The kept inputs of lane i (inputs i, i + 8, …) are packed step by step, zeros where a
 /// lane has run out (0 · 0 adds nothing either): for pi of `sama` 28 steps of eight instead of
 /// 40 (docs/benchmarks.md, session 18). A call where a left-out input is not 0 (a caller's
@@ -396,23 +402,16 @@ impl Packed {
         run(self, data, &xp, y, relu);
         true
     }
+}
 
-    /// The layer on the packed input `xp`, [`ROWS`] rows at a time.
-    #[inline(always)]
-    fn forward_portable(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
-        let mut o = 0;
-        while o + ROWS <= self.n_out {
-            self.rows::<ROWS>(data, xp, y, o, relu);
-            o += ROWS;
-        }
-        while o < self.n_out {
-            self.rows::<1>(data, xp, y, o, relu);
-            o += 1;
-        }
+/// The layer on the packed input `xp`: each lane's products in the order of the full layer's
+/// rows, the lanes summed as [`Dense::finish`] sums them.
+#[cfg(feature = "std")]
+impl RowKernel for Packed {
+    fn n_out(&self) -> usize {
+        self.n_out
     }
 
-    /// Rows `o..o + R`: each lane's products in the order of [`Dense::rows`], the lanes summed
-    /// as [`Dense::finish`] sums them.
     #[inline(always)]
     fn rows<const R: usize>(&self, data: &[u8], xp: &[f32], y: &mut [f32], o: usize, relu: bool) {
         let w: [&[[f32; 8]]; R] =
@@ -438,8 +437,8 @@ impl Packed {
 /// its inputs are the first layer's ReLU outputs, about half of them exactly 0 in flight
 /// (52 % on heart + wind), and an input that is 0 adds an exact 0 to every row, so its column
 /// is skipped. Column j adds W[:, j] x_j into lane j mod 8 of every row's accumulator, inputs in
-/// their order, so each lane sums the products of [`Dense::rows`] in the same order: the same
-/// bits as [`Dense::forward_portable`] (test).
+/// their order, so each lane sums the products of the row kernel in the same order: the same
+/// bits as `Dense`'s [`RowKernel`] (test).
 #[cfg(feature = "std")]
 #[derive(Debug, Clone)]
 struct Columns {
@@ -482,11 +481,14 @@ impl Columns {
     fn forward(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         run(self, data, x, y, relu);
     }
+}
 
-    /// The columns of the inputs that are not 0, in input order, each into its lane of every
-    /// row; then each row's lanes summed in order as [`Dense::finish`] sums them.
+/// The columns of the inputs that are not 0, in input order, each into its lane of every row;
+/// then each row's lanes summed in order as [`Dense::finish`] sums them.
+#[cfg(feature = "std")]
+impl Kernel for Columns {
     #[inline(always)]
-    fn forward_portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
+    fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         let n = self.n_out;
         // the inputs that are not 0, in order (without a branch per input)
         let mut live = [0u16; MAX_WIDTH];
@@ -514,6 +516,53 @@ impl Columns {
     }
 }
 
+/// Pi's two hidden layers on a host, each with the same bits as [`Mlp::forward`]: the first
+/// packed without the observation's zero entries where it can ([`Packed`]; per call, the full
+/// layer where an entry is not 0), the second by columns ([`Columns`]).
+#[cfg(feature = "std")]
+#[derive(Debug, Clone)]
+struct HostPi {
+    first: Option<Packed>,
+    second: Option<Columns>,
+}
+
+#[cfg(feature = "std")]
+impl HostPi {
+    /// For a pi of three or more layers; `mean_zero(j)`: the observation's normalization maps
+    /// a 0 in entry j to 0. None where neither layer gains.
+    fn new(pi: &Mlp, data: &[u8], mean_zero: impl Fn(usize) -> bool) -> Option<HostPi> {
+        if pi.n < 3 {
+            return None;
+        }
+        let first = Packed::new(pi.layer(0), data, |j| {
+            crate::zero_by_construction(j) && mean_zero(j)
+        });
+        let second = Columns::new(pi.layer(1), data);
+        (first.is_some() || second.is_some()).then_some(HostPi { first, second })
+    }
+
+    /// y = pi(x), normalized.
+    fn forward(&self, pi: &Mlp, data: &[u8], x: &[f32], y: &mut [f32]) {
+        let (l0, l1) = (pi.layer(0), pi.layer(1));
+        let mut h = [0.0f32; MAX_WIDTH];
+        let h = &mut h[..l0.n_out];
+        if !self
+            .first
+            .as_ref()
+            .is_some_and(|p| p.forward(data, x, h, true))
+        {
+            l0.forward(data, x, h, true);
+        }
+        let mut g = [0.0f32; MAX_WIDTH];
+        let g = &mut g[..l1.n_out];
+        match &self.second {
+            Some(c) => c.forward(data, h, g, true),
+            None => l1.forward(data, h, g, true),
+        }
+        pi.forward_from(2, data, g, y);
+    }
+}
+
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
 /// `Arc<[u8]>` or `Vec<u8>` on a host); the tensors are read in place. The layout (see
 /// `sama-learn`'s `weights` module): `pi.{0,2,4}.{weight,bias}`, `mu.{0,2}.*`,
@@ -537,12 +586,9 @@ struct Layout {
     phi: Option<PhiLayout>,
     phi_input: PhiInput,
     ref_frame: RefFrame,
-    /// Pi's first layer without the window's zero entries (hosts).
+    /// Pi's two hidden layers as hosts compute them.
     #[cfg(feature = "std")]
-    pi_first: Option<Packed>,
-    /// Pi's second layer by columns (hosts), where it is not the last.
-    #[cfg(feature = "std")]
-    pi_second: Option<Columns>,
+    host_pi: Option<HostPi>,
 }
 
 impl Layout {
@@ -800,23 +846,12 @@ impl Layout {
                 })
             }
         };
-        // the window's attitude and rate entries, 0 by construction and kept 0 by a mean of 0
         #[cfg(feature = "std")]
-        let pi_first = (pi.n > 1)
-            .then(|| {
-                Packed::new(pi.layer(0), data, |j| {
-                    crate::zero_by_construction(j) && obs.0.get(data, j) == 0.0
-                })
-            })
-            .flatten();
+        let host_pi = HostPi::new(&pi, data, |j| obs.0.get(data, j) == 0.0);
         Ok(Layout {
             data: header_end,
             #[cfg(feature = "std")]
-            pi_first,
-            #[cfg(feature = "std")]
-            pi_second: (pi.n > 2)
-                .then(|| Columns::new(pi.layer(1), data))
-                .flatten(),
+            host_pi,
             obs,
             env: norm("norm.env.mean", "norm.env.std", N_ENV)?,
             act,
@@ -968,23 +1003,10 @@ impl<B: AsRef<[u8]>> Policy<B> {
         input[N_OBS..N_OBS + nz].copy_from_slice(&z[..nz]);
         let input = &input[..N_OBS + nz];
         #[cfg(feature = "std")]
-        if let Some(first) = &self.layout.pi_first {
-            let mut h = [0.0f32; MAX_WIDTH];
-            if first.forward(data, input, &mut h, true) {
-                let h = &h[..first.n_out];
-                match &self.layout.pi_second {
-                    Some(second) => {
-                        let mut g = [0.0f32; MAX_WIDTH];
-                        second.forward(data, h, &mut g, true);
-                        self.layout
-                            .pi
-                            .forward_from(2, data, &g[..second.n_out], out);
-                    }
-                    None => self.layout.pi.forward_from(1, data, h, out),
-                }
-                self.denormalize(data, out);
-                return;
-            }
+        if let Some(host) = &self.layout.host_pi {
+            host.forward(&self.layout.pi, data, input, out);
+            self.denormalize(data, out);
+            return;
         }
         self.layout.pi.forward(data, input, out);
         self.denormalize(data, out);
@@ -1067,7 +1089,7 @@ const PHI_NAMES: [(&str, &str); 6] = [
 #[cfg(test)]
 mod tests {
     extern crate std;
-    use super::{Dense, F32s, ROWS};
+    use super::{Dense, F32s, Kernel, RowKernel, ROWS};
     use std::vec::Vec;
 
     /// A layer n_in → n_out with made-up weights and bias, the bytes it reads, and an input.
@@ -1100,7 +1122,7 @@ mod tests {
                 let mut chosen = std::vec![0.0f32; n_out];
                 let mut portable = std::vec![0.0f32; n_out];
                 d.forward(&data, &x, &mut chosen, relu);
-                d.forward_portable(&data, &x, &mut portable, relu);
+                d.portable(&data, &x, &mut portable, relu);
                 assert_eq!(bits(&chosen), bits(&portable), "{n_in} → {n_out}");
             }
         }
@@ -1126,7 +1148,7 @@ mod tests {
             assert_eq!(p.steps, steps, "{n_in} inputs");
             for relu in [false, true] {
                 let mut full = std::vec![0.0f32; n_out];
-                d.forward_portable(&data, &x, &mut full, relu);
+                d.portable(&data, &x, &mut full, relu);
                 let mut packed = std::vec![0.0f32; n_out];
                 assert!(p.forward(&data, &x, &mut packed, relu));
                 assert_eq!(bits(&packed), bits(&full), "{n_in} → {n_out}");
@@ -1154,7 +1176,7 @@ mod tests {
             for input in [&x, &sparse] {
                 for relu in [false, true] {
                     let mut full = std::vec![0.0f32; n_out];
-                    d.forward_portable(&data, input, &mut full, relu);
+                    d.portable(&data, input, &mut full, relu);
                     let mut by_columns = std::vec![0.0f32; n_out];
                     c.forward(&data, input, &mut by_columns, relu);
                     assert_eq!(bits(&by_columns), bits(&full), "{n_in} → {n_out}");
@@ -1176,7 +1198,7 @@ mod tests {
             let (d, data, x) = layer(n_in, n_out);
             for relu in [false, true] {
                 let mut grouped = std::vec![0.0f32; n_out];
-                d.forward_portable(&data, &x, &mut grouped, relu);
+                d.portable(&data, &x, &mut grouped, relu);
                 let mut single = std::vec![0.0f32; n_out];
                 for o in 0..n_out {
                     d.rows::<1>(&data, &x, &mut single, o, relu);
