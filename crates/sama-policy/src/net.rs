@@ -233,18 +233,11 @@ fn run<K: Kernel>(k: &K, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
     k.portable(data, x, y, relu);
 }
 
-impl Kernel for Dense {
+/// A row kernel (`Dense`, and `Packed` on hosts) runs its rows in groups ([`by_row_groups`]).
+impl<K: RowKernel> Kernel for K {
     #[inline(always)]
     fn portable(&self, data: &[u8], x: &[f32], y: &mut [f32], relu: bool) {
         by_row_groups(self, data, x, y, relu);
-    }
-}
-
-#[cfg(feature = "std")]
-impl Kernel for Packed {
-    #[inline(always)]
-    fn portable(&self, data: &[u8], xp: &[f32], y: &mut [f32], relu: bool) {
-        by_row_groups(self, data, xp, y, relu);
     }
 }
 
