@@ -267,6 +267,10 @@ fn a_training_config_names_its_sections() {
             "[phase1]\npi_hidden = 513\n",
             ["train.toml: field `phase1.pi_hidden`", "at most 512"],
         ),
+        (
+            "[phase1]\nobs_floor_fraction = 0.0\n",
+            ["train.toml: field `phase1.obs_floor_fraction`", "in (0, 1]"],
+        ),
         // a run's config.toml, with its format and version, is a valid --config (tests/train.rs);
         // another format is not
         (

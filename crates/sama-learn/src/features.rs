@@ -89,11 +89,12 @@ pub fn environment(e: &EnvParams, out: &mut [f32]) {
     }
 }
 
-/// The smallest standard deviation the observation normalization may use per feature: 10 % of
-/// the half-width of the state constraint set X (yaw: of ±π). A demonstration keeps the state
-/// in a narrow band (the tube is a few centimetres wide); fitted to it alone, the normalization
-/// would blow up the states the student visits later by a factor of 100 or more.
-pub fn observation_scale_floor(bounds: &StateBounds) -> Vec<f32> {
+/// The smallest standard deviation the observation normalization may use per feature: the
+/// `fraction` (default 10 %) of the half-width of the state constraint set X (yaw: of ±π). A
+/// demonstration keeps the state in a narrow band (the tube is a few centimetres wide); fitted
+/// to it alone, the normalization would blow up the states the student visits later by a
+/// factor of 100 or more.
+pub fn observation_scale_floor(bounds: &StateBounds, fraction: f64) -> Vec<f32> {
     let (lo, hi) = bounds.as_box();
     let x: Vec<f32> = (0..N_STATE)
         .map(|j| {
@@ -102,7 +103,7 @@ pub fn observation_scale_floor(bounds: &StateBounds) -> Vec<f32> {
             } else {
                 0.5 * (hi[j] - lo[j])
             };
-            (0.1 * half) as f32
+            (fraction * half) as f32
         })
         .collect();
     let mut floor = x.clone();

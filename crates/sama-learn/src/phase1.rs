@@ -143,6 +143,10 @@ pub struct Phase1Config {
     pub pi_hidden: usize,
     /// Hidden width of mu (paper: 128).
     pub mu_hidden: usize,
+    /// The observation normalization's smallest standard deviation per feature, as a fraction
+    /// of the half-width of the state constraint set X (yaw: of π);
+    /// [`observation_scale_floor`] gives the reason.
+    pub obs_floor_fraction: f64,
 }
 
 impl Default for Phase1Config {
@@ -159,6 +163,7 @@ impl Default for Phase1Config {
             eval_episodes: 10,
             pi_hidden: 256,
             mu_hidden: 128,
+            obs_floor_fraction: 0.1,
         }
     }
 }
@@ -190,6 +195,14 @@ impl Phase1Config {
                     ),
                 ));
             }
+        }
+        let f = self.obs_floor_fraction;
+        if !(f > 0.0 && f <= 1.0) {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase1.obs_floor_fraction",
+                format!("must be in (0, 1], got {f}"),
+            ));
         }
         check_learning_rate(file, "phase1.learning_rate", self.learning_rate)
     }
@@ -484,7 +497,8 @@ pub fn run_phase1(
         if it == 0 {
             // o: fitted on the first demonstration, with floors from X; e: the training
             // ranges mapped onto [−1, 1] (one demonstration sees few values of e); a: fitted
-            let floor = observation_scale_floor(setup.vehicle.state_bounds());
+            let floor =
+                observation_scale_floor(setup.vehicle.state_bounds(), cfg.obs_floor_fraction);
             weights.obs_norm = Normalizer::fit(&data.observations(cfg.ref_frame), N_OBS, &floor);
             weights.env_norm = Normalizer::from_ranges(&setup.vehicle.train_ranges().as_array());
             weights.act_norm = Normalizer::fit(data.actions(), n_act, &vec![0.0; n_act]);
