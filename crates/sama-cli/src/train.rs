@@ -105,7 +105,10 @@ impl Progress for Bars {
         };
         let r2 = m
             .latent_r2
-            .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}"));
+            .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}"))
+            + &m.pi_loss.map_or(String::new(), |l| {
+                format!(", pi fine-tuned on ẑ: loss {l:.5}")
+            });
         eprintln!(
             "{what} {}: {} {runs}, {} {rows}, loss {:.5}, eval APE {:.4} m, robustness {:.0} %{r2}, {:.1} s so far",
             m.iteration,
@@ -199,8 +202,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let adaptive = p1.method.has_latent();
     let phase2 = args.phase >= 2 && adaptive && p2.iterations > 0;
     if phase2 {
+        let frozen = match p2.finetune_iterations {
+            0 => "pi and mu frozen".to_string(),
+            k => format!("mu frozen, pi fine-tuned on ẑ in the last {k}"),
+        };
         eprintln!(
-            "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, pi and mu frozen",
+            "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, {frozen}",
             p2.phi_input.as_str(),
             p2.iterations,
             p2.rollouts_per_iteration,

@@ -360,6 +360,8 @@ impl ReproduceDir {
                 }
                 // written before Phase 2's loss was weighted by pi's sensitivity (session 16)
                 p2.entry("loss").or_insert_with(|| "mse".into());
+                // written before pi was fine-tuned on ẑ by default (session 19)
+                p2.entry("finetune_iterations").or_insert(0.into());
             }
             let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {

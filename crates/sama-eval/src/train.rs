@@ -138,10 +138,17 @@ pub fn train(
         phase2: Vec::new(),
     };
     if phase2 && trained.weights.mu.is_some() && config.phase2.iterations > 0 {
+        // Phase 1's dataset, for the fine-tuning of pi on ẑ (`[phase2] finetune_iterations`)
+        let phase1_data = if config.phase2.finetune_iterations > 0 {
+            CheckpointStore::load(run)?.map(|c| c.data)
+        } else {
+            None
+        };
         let o = run_phase2(
             &setup,
             &config.phase2,
             &trained.weights,
+            phase1_data.as_ref(),
             config.seed,
             scenario,
             run,

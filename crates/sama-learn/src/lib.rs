@@ -12,6 +12,7 @@
 pub mod collect;
 pub mod data;
 pub mod features;
+pub mod finetune;
 pub mod net;
 pub mod phase1;
 pub mod phase2;

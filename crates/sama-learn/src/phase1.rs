@@ -295,6 +295,9 @@ pub struct IterationMetrics {
     /// … and robustness there.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub test_robustness: Option<f64>,
+    /// Phase 2's fine-tuning of pi on ẑ: the last epoch's mean batch loss (its iterations only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pi_loss: Option<f64>,
 }
 
 /// The state after a finished iteration: everything a resumed run needs.
@@ -544,6 +547,7 @@ pub fn run_phase1(
             latent_r2: None,
             test_ape_m: None,
             test_robustness: None,
+            pi_loss: None,
         };
         progress.iteration(&m);
         metrics.push(m);

@@ -22,16 +22,19 @@ use std::time::Instant;
 
 use rand::RngCore;
 use rayon::prelude::*;
+use sama_control::Expert;
 use sama_policy::PHI_MAX_ROTORS;
 use sama_sim::process::seeded_rng;
 use sama_sim::{
     run_episode, Access, Controller, Environment, EpisodeConfig, EpisodeSummary, Observation,
-    RotorThrusts, Scenario, N_LATENT,
+    RotorThrusts, Scenario, Vehicle, N_LATENT,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::collect::{CollectSetup, EvalSummary};
+use crate::collect::{CollectSetup, EvalSummary, LABEL_HZ};
+use crate::data::Dataset;
 use crate::features::{environment, N_ENV};
+use crate::finetune::{finetune_pi, Labels};
 use crate::net::{PhiTrainer, PHI_SPAN};
 use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
 use crate::policy::{latent_r2, state_f32, SamaController};
@@ -69,6 +72,16 @@ pub struct Phase2Config {
     /// 0's rollouts scaled to trace 8; [`Sensitivity::metric`], docs/adaptation.md) or `mse`
     /// (the paper's ‖ẑ − z‖²; a run or reproduction written before, without the key, keeps it).
     pub loss: Phase2Loss,
+    /// The last this many iterations also fine-tune pi on ẑ by DAgger (our addition, the
+    /// default 6 since session 19; 0 is the paper's Phase 2 with pi frozen, and what a run or
+    /// reproduction written before, without the key, keeps; [`crate::finetune`],
+    /// docs/adaptation.md). Never iteration 0, which flies the true z: with fewer iterations,
+    /// all but the first.
+    pub finetune_iterations: usize,
+    /// Epochs of each fine-tuning iteration over Phase 1's data and the labels so far.
+    pub finetune_epochs: usize,
+    /// Adam's learning rate of the fine-tuning (a fresh Adam each iteration).
+    pub finetune_learning_rate: f64,
 }
 
 /// The regression loss of Phase 2 ([`Phase2Config::loss`]).
@@ -100,6 +113,9 @@ impl Default for Phase2Config {
             eval_episodes: 10,
             phi_input: PhiInput::PairsForce,
             loss: Phase2Loss::PiSensitivity,
+            finetune_iterations: 6,
+            finetune_epochs: 10,
+            finetune_learning_rate: 3e-4,
         }
     }
 }
@@ -128,6 +144,14 @@ impl Phase2Config {
         }
         if let Some(lr) = self.learning_rate_final {
             check_learning_rate(file, "phase2.learning_rate_final", lr)?;
+        }
+        if self.finetune_iterations > 0 {
+            check_positive(file, &[("phase2.finetune_epochs", self.finetune_epochs)])?;
+            check_learning_rate(
+                file,
+                "phase2.finetune_learning_rate",
+                self.finetune_learning_rate,
+            )?;
         }
         check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
     }
@@ -324,6 +348,27 @@ struct Recorder {
     z_hat: Vec<f32>,
     /// Pi's sensitivity to z on every [`SENSITIVITY_EVERY`]th step, if asked.
     sensitivity: Option<Sensitivity>,
+    /// The expert's labels at 20 Hz with the ẑ flown, if asked ([`crate::finetune`]).
+    labeler: Option<Labeler>,
+}
+
+/// The expert labelling a rollout's states for the fine-tuning of pi.
+struct Labeler {
+    expert: Expert,
+    vehicle: Vehicle,
+    every: usize,
+    labels: Labels,
+}
+
+/// What a rollout records besides its history rows and z.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Record {
+    /// Fly z = mu(e) instead of ẑ (β = 1).
+    pub fly_true_z: bool,
+    /// Pi's sensitivity to z ([`Sensitivity`]).
+    pub sensitivity: bool,
+    /// The expert's labels with the ẑ flown ([`crate::finetune::Labels`]).
+    pub labels: bool,
 }
 
 /// Σ Jᵀ J over `count` steps, J = ∂pi/∂z (rotor thrusts [N] per unit of z, `[n_act, 8]`) by
@@ -412,6 +457,10 @@ impl Controller for Recorder {
         if let Some(s) = &mut self.sensitivity {
             *s = Sensitivity::new();
         }
+        if let Some(l) = &mut self.labeler {
+            l.expert.reset();
+            l.labels = Labels::new(l.vehicle.rotor_count());
+        }
     }
 
     fn act(&mut self, obs: &Observation) -> RotorThrusts {
@@ -436,9 +485,18 @@ impl Controller for Recorder {
         self.rows.extend_from_slice(&self.sama.last_row()[..d]);
         self.z.extend_from_slice(&z);
         self.z_hat.extend_from_slice(self.sama.z_hat());
+        let step = self.z.len() / N_LATENT - 1;
         if let Some(s) = &mut self.sensitivity {
-            if (self.z.len() / N_LATENT - 1) % SENSITIVITY_EVERY == 0 {
+            if step % SENSITIVITY_EVERY == 0 {
                 s.add(self.sama.policy(), self.sama.observation(), &z);
+            }
+        }
+        if let Some(l) = &mut self.labeler {
+            if step % l.every == 0 {
+                let u = l.vehicle.clip(l.expert.act(obs));
+                l.labels.data.push_context(obs.reference, e);
+                l.labels.data.push_sample(obs.state, &u);
+                l.labels.z_hat.extend_from_slice(self.sama.z_hat());
             }
         }
         a
@@ -456,29 +514,36 @@ pub struct RolloutResult {
     pub summary: EpisodeSummary,
     /// Pi's sensitivity to z along the rollout (if asked).
     pub sensitivity: Option<Sensitivity>,
+    /// The expert's labels (if asked).
+    pub labels: Option<Labels>,
 }
 
-/// Flies `sama` on `bytes` in realization `seed` of `scenario` (z instead of ẑ if
-/// `fly_true_z`) and records it (with pi's sensitivity to z if `sensitivity`).
+/// Flies `sama` on `bytes` in realization `seed` of `scenario` and records it, with what
+/// `record` asks for.
 pub fn rollout(
     setup: &CollectSetup,
     scenario: &Scenario,
     bytes: &Arc<[u8]>,
     seed: u64,
-    fly_true_z: bool,
-    sensitivity: bool,
+    record: Record,
 ) -> Result<RolloutResult, LearnError> {
     let sama = SamaController::new(bytes.clone(), "<policy>")?
         .with_thrust_limits(setup.vehicle.thrust_limits());
     let row_len = sama.policy().phi_input_len();
     let mut rec = Recorder {
         sama,
-        fly_true_z,
+        fly_true_z: record.fly_true_z,
         fill: Vec::new(),
         rows: Vec::new(),
         z: Vec::new(),
         z_hat: Vec::new(),
-        sensitivity: sensitivity.then(Sensitivity::new),
+        sensitivity: record.sensitivity.then(Sensitivity::new),
+        labeler: record.labels.then(|| Labeler {
+            expert: Expert::new(setup.vehicle, setup.expert),
+            vehicle: setup.vehicle.clone(),
+            every: (1.0 / (LABEL_HZ * sama_sim::DT_S)).round() as usize,
+            labels: Labels::new(setup.vehicle.rotor_count()),
+        }),
     };
     let mut env = Environment::new(scenario, setup.vehicle, seed);
     let config = EpisodeConfig {
@@ -495,6 +560,7 @@ pub fn rollout(
         z_hat: rec.z_hat,
         summary: episode.summary,
         sensitivity: rec.sensitivity,
+        labels: rec.labeler.map(|l| l.labels),
     })
 }
 
@@ -504,14 +570,13 @@ pub fn rollouts(
     scenario: &Scenario,
     bytes: &Arc<[u8]>,
     seeds: &[u64],
-    fly_true_z: bool,
-    sensitivity: bool,
+    record: Record,
     on_done: &(dyn Fn() + Sync),
 ) -> Result<Vec<RolloutResult>, LearnError> {
     seeds
         .par_iter()
         .map(|s| {
-            let r = rollout(setup, scenario, bytes, *s, fly_true_z, sensitivity);
+            let r = rollout(setup, scenario, bytes, *s, record);
             on_done();
             r
         })
@@ -564,8 +629,7 @@ pub fn evaluate_sama(
         scenario,
         bytes,
         seeds,
-        false,
-        false,
+        Record::default(),
         &|| {},
     )?))
 }
@@ -587,6 +651,8 @@ pub struct Phase2Checkpoint {
     pub metrics: Vec<IterationMetrics>,
     /// The loss's M (row-major 8 × 8) with [`Phase2Loss::PiSensitivity`], from iteration 0.
     pub metric: Option<Vec<f32>>,
+    /// The expert's labels of the fine-tuning iterations so far (empty without them).
+    pub labels: Labels,
 }
 
 /// Where Phase-2 checkpoints go.
@@ -606,6 +672,9 @@ pub fn rollout_seed(seed: u64, iteration: usize, r: usize) -> u64 {
     rng.next_u64()
 }
 
+/// Minibatch of the fine-tuning of pi (Phase 1's default).
+const FINETUNE_BATCH: usize = 256;
+
 const PHI_INIT_STREAM: u64 = 0x7068_6930; // "phi0"
 const BATCH_STREAM: u64 = 0x7068_6962_0000_0000; // "phib"
 
@@ -620,12 +689,16 @@ pub struct Phase2Outcome {
     pub windows: usize,
 }
 
-/// Runs (or resumes) Phase 2 on the Phase-1 policy `base` (pi and mu stay as they are).
-/// `eval_scenario` is where each iteration's evaluation flies.
+/// Runs (or resumes) Phase 2 on the Phase-1 policy `base` (mu stays as it is, and so does pi
+/// unless `cfg.finetune_iterations` > 0: then the last iterations fine-tune it on ẑ with
+/// Phase 1's dataset `phase1_data`, which they need). `eval_scenario` is where each
+/// iteration's evaluation flies.
+#[allow(clippy::too_many_arguments)]
 pub fn run_phase2(
     setup: &CollectSetup,
     cfg: &Phase2Config,
     base: &PolicyWeights,
+    phase1_data: Option<&Dataset>,
     seed: u64,
     eval_scenario: &Scenario,
     store: &mut dyn Phase2Store,
@@ -639,74 +712,96 @@ pub fn run_phase2(
             rule: "Phase 2 needs a policy with the encoder mu (an SA policy has no latent)".into(),
         });
     }
+    let phase1_data = match (cfg.finetune_iterations, phase1_data) {
+        (0, _) => None,
+        (_, Some(d)) => Some(d),
+        (_, None) => {
+            return Err(LearnError::File {
+                file: "phase-1 checkpoint".into(),
+                rule: "phase2.finetune_iterations: fine-tuning pi needs Phase 1's dataset, and \
+                       the run has none (train Phase 1 in this run, or set it to 0)"
+                    .into(),
+            })
+        }
+    };
     let file_err = |rule: String| LearnError::File {
         file: "checkpoint optimizer state".into(),
         rule,
     };
-    let (mut weights, mut trainer, mut data, mut metrics, first, mut metric) = match store
-        .load_phase2()?
-    {
-        Some(cp) => {
-            let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
-                file: "phase-2 checkpoint".into(),
-                rule: "the checkpoint's policy has no phi".into(),
-            })?;
-            crate::phase1::check_resume_iterations(cp.iteration + 1, cfg.iterations, "phase2")?;
-            // the stored rollouts and phi's first layer are rows of the checkpoint's kind
-            if cp.weights.phi_input != cfg.phi_input {
-                return Err(LearnError::File {
+    let (mut weights, mut trainer, mut data, mut metrics, first, mut metric, mut labels) =
+        match store.load_phase2()? {
+            Some(cp) => {
+                let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
                     file: "phase-2 checkpoint".into(),
-                    rule: format!(
+                    rule: "the checkpoint's policy has no phi".into(),
+                })?;
+                crate::phase1::check_resume_iterations(cp.iteration + 1, cfg.iterations, "phase2")?;
+                // the stored rollouts and phi's first layer are rows of the checkpoint's kind
+                if cp.weights.phi_input != cfg.phi_input {
+                    return Err(LearnError::File {
+                        file: "phase-2 checkpoint".into(),
+                        rule: format!(
                         "phi_input: the checkpoint was trained with \"{}\", the config asks for \
                          \"{}\" (set [phase2] phi_input back, or train Phase 2 afresh)",
                         cp.weights.phi_input.as_str(),
                         cfg.phi_input.as_str()
                     ),
-                });
-            }
-            if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
-                return Err(LearnError::File {
-                    file: "phase-2 checkpoint".into(),
-                    rule: "loss: the checkpoint was trained with the other [phase2] loss (set it \
-                           back, or train Phase 2 afresh)"
-                        .into(),
-                });
-            }
-            let mut trainer =
-                PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
-            if let Some(m) = &cp.metric {
-                if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
+                    });
+                }
+                if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
                     return Err(LearnError::File {
+                        file: "phase-2 checkpoint".into(),
+                        rule:
+                            "loss: the checkpoint was trained with the other [phase2] loss (set it \
+                           back, or train Phase 2 afresh)"
+                                .into(),
+                    });
+                }
+                let mut trainer = PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer))
+                    .map_err(file_err)?;
+                if let Some(m) = &cp.metric {
+                    if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
+                        return Err(LearnError::File {
                         file: "phase-2 checkpoint".into(),
                         rule: format!(
                             "metric: {} values, the loss's M is {n_latent} × {n_latent} finite ones",
                             m.len()
                         ),
                     });
+                    }
+                    trainer.set_metric(m, n_latent);
                 }
-                trainer.set_metric(m, n_latent);
+                (
+                    cp.weights,
+                    trainer,
+                    cp.data,
+                    cp.metrics,
+                    cp.iteration + 1,
+                    cp.metric,
+                    cp.labels,
+                )
             }
-            (
-                cp.weights,
-                trainer,
-                cp.data,
-                cp.metrics,
-                cp.iteration + 1,
-                cp.metric,
-            )
-        }
-        None => {
-            let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
-            let input = cfg.phi_input;
-            let row_len = input.row_len(n_act);
-            let phi = PhiWeights::init(row_len, n_latent, &mut rng);
-            let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
-            let mut w = base.clone();
-            w.phi = Some(phi);
-            w.phi_input = input;
-            (w, trainer, Rollouts::new(row_len), Vec::new(), 0, None)
-        }
-    };
+            None => {
+                let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
+                let input = cfg.phi_input;
+                let row_len = input.row_len(n_act);
+                let phi = PhiWeights::init(row_len, n_latent, &mut rng);
+                let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
+                let mut w = base.clone();
+                w.phi = Some(phi);
+                w.phi_input = input;
+                let labels = Labels::new(n_act);
+                (
+                    w,
+                    trainer,
+                    Rollouts::new(row_len),
+                    Vec::new(),
+                    0,
+                    None,
+                    labels,
+                )
+            }
+        };
     let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);
     for it in first..cfg.iterations {
         let t0 = Instant::now();
@@ -719,15 +814,16 @@ pub fn run_phase2(
             rseeds.len() as u64,
         );
         let sensitivity = it == 0 && cfg.loss == Phase2Loss::PiSensitivity;
-        let results = rollouts(
-            setup,
-            setup.scenario,
-            &bytes,
-            &rseeds,
-            it == 0,
+        let finetune =
+            cfg.finetune_iterations > 0 && it > 0 && it + cfg.finetune_iterations >= cfg.iterations;
+        let record = Record {
+            fly_true_z: it == 0,
             sensitivity,
-            &|| progress.advance(1),
-        )?;
+            labels: finetune,
+        };
+        let results = rollouts(setup, setup.scenario, &bytes, &rseeds, record, &|| {
+            progress.advance(1)
+        })?;
         progress.finish();
         if sensitivity {
             let m = Sensitivity::metric(results.iter().filter_map(|r| r.sensitivity.as_ref()));
@@ -737,6 +833,9 @@ pub fn run_phase2(
         let new_from = data.count();
         for r in &results {
             data.append(&r.data);
+            if let Some(l) = &r.labels {
+                labels.append(l);
+            }
         }
         let collect_s = t0.elapsed().as_secs_f64();
         if progress.should_stop() {
@@ -746,6 +845,20 @@ pub fn run_phase2(
         trainer.set_learning_rate(cfg.learning_rate_at(it));
         let loss = train_updates(&mut trainer, &data, cfg, seed, it, progress)?;
         weights.phi = Some(trainer.weights());
+        let pi_loss = match phase1_data {
+            Some(d) if finetune => Some(finetune_pi(
+                &mut weights,
+                d,
+                &labels,
+                cfg.finetune_epochs,
+                cfg.finetune_learning_rate,
+                FINETUNE_BATCH,
+                seed,
+                it,
+                progress,
+            )?),
+            _ => None,
+        };
         let train_s = t1.elapsed().as_secs_f64();
 
         let eval = evaluate_sama(
@@ -771,6 +884,7 @@ pub fn run_phase2(
             latent_r2: Some(eval.latent_r2),
             test_ape_m: None,
             test_robustness: None,
+            pi_loss,
         };
         progress.iteration(&m);
         metrics.push(m);
@@ -783,6 +897,7 @@ pub fn run_phase2(
             new_from,
             metrics: metrics.clone(),
             metric: metric.clone(),
+            labels: labels.clone(),
         })?;
     }
     if metrics.is_empty() {

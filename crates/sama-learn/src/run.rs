@@ -25,6 +25,7 @@ use sama_sim::io::atomic_write;
 use serde::{Deserialize, Serialize};
 
 use crate::data::Dataset;
+use crate::finetune::Labels;
 use crate::phase1::{Checkpoint, CheckpointStore, IterationMetrics, LearnError, Phase1Config};
 use crate::phase2::{Phase2Checkpoint, Phase2Config, Phase2Store, Rollouts};
 use crate::weights::PolicyWeights;
@@ -174,6 +175,10 @@ struct Phase2Index {
     /// M of the `pi-sensitivity` loss (row-major 8 × 8).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     metric: Option<Vec<f32>>,
+    /// The expert's labels of the fine-tuning iterations so far (`[phase2]
+    /// finetune_iterations`), all in one file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    labels: Option<String>,
 }
 
 impl RunDir {
@@ -226,12 +231,18 @@ impl RunDir {
             ));
         }
         let mut config: TrainConfig = parse_toml(&text, &file)?;
-        let lacks = phase2_keys_lacking(&text, ["learning_rate_final", "loss"]);
+        let lacks = phase2_keys_lacking(
+            &text,
+            ["learning_rate_final", "loss", "finetune_iterations"],
+        );
         if lacks[0] {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
         }
         if lacks[1] {
             config.phase2.loss = crate::phase2::Phase2Loss::Mse;
+        }
+        if lacks[2] {
+            config.phase2.finetune_iterations = 0;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -479,7 +490,16 @@ impl Phase2Store for RunDir {
         }
         let data = data.unwrap_or_else(|| Rollouts::new(0));
         let new_from = data.count();
+        let labels = match &index.labels {
+            None => Labels::new(weights.n_act()),
+            Some(name) => {
+                let path = self.checkpoint_file("phase2.json", name)?;
+                Labels::from_bytes(&read(&path)?, weights.n_latent())
+                    .map_err(|rule| file_err(&path, rule))?
+            }
+        };
         Ok(Some(Phase2Checkpoint {
+            labels,
             iteration: index.iteration,
             metrics: self.read_metrics(2, index.iteration)?,
             weights,
@@ -503,7 +523,11 @@ impl Phase2Store for RunDir {
             optimizer: format!("{stem}.adam"),
             data,
             metric: c.metric.clone(),
+            labels: (!c.labels.data.is_empty()).then(|| "phase2-labels.bin".to_string()),
         };
+        if let Some(name) = &index.labels {
+            write(&dir.join(name), &c.labels.to_bytes())?;
+        }
         write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
         write(&dir.join(&index.optimizer), &c.optimizer)?;
         write(
@@ -528,7 +552,8 @@ impl Phase2Store for RunDir {
 /// A run's own `config.toml` is fully resolved, so a `[phase2]` without a key was written
 /// before that key had a default other than what the run was trained with: without
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
-/// 16) the MSE. It is read so, and a resumed run goes on as it began. One parse for all `keys`.
+/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi. It is
+/// read so, and a resumed run goes on as it began. One parse for all `keys`.
 fn phase2_keys_lacking<const N: usize>(text: &str, keys: [&str; N]) -> [bool; N] {
     let table = text.parse::<toml::Table>().ok();
     let p2 = table
@@ -543,8 +568,9 @@ mod tests {
     use super::RunDir;
     use crate::run::TrainConfig;
 
-    /// A run's `config.toml` from before the falling rate and the weighted loss reads as the
-    /// constant rate and the MSE it was trained with; one written now reads as written.
+    /// A run's `config.toml` from before the falling rate, the weighted loss and the
+    /// fine-tuning of pi reads as the constant rate, the MSE and the frozen pi it was trained
+    /// with; one written now reads as written.
     #[test]
     fn a_run_config_without_newer_keys_reads_as_it_was_trained() {
         let root = std::env::temp_dir().join(format!("sama-run-rate-{}", std::process::id()));
@@ -555,7 +581,11 @@ mod tests {
         let text = std::fs::read_to_string(run.config_path()).unwrap();
         let old: String = text
             .lines()
-            .filter(|l| !l.starts_with("learning_rate_final") && !l.starts_with("loss"))
+            .filter(|l| {
+                !["learning_rate_final", "loss", "finetune_iterations"]
+                    .iter()
+                    .any(|k| l.starts_with(k))
+            })
             .map(|l| format!("{l}\n"))
             .collect();
         assert_ne!(old, text, "the default writes the key");
@@ -566,11 +596,13 @@ mod tests {
             Some(now.phase2.learning_rate)
         );
         assert_eq!(read.phase2.loss, crate::phase2::Phase2Loss::Mse);
+        assert_eq!(read.phase2.finetune_iterations, 0);
         assert_eq!(read.phase1, now.phase1);
         // straight through serde, the same file would take the new defaults
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
         assert_eq!(naive.phase2.loss, crate::phase2::Phase2Loss::PiSensitivity);
+        assert_eq!(naive.phase2.finetune_iterations, 6);
         std::fs::remove_dir_all(&root).unwrap();
     }
 
@@ -606,9 +638,22 @@ mod tests {
             new_from: 0,
             metrics: Vec::new(),
             metric: Some(metric.clone()),
+            labels: crate::finetune::Labels::new(6),
         };
         run.save_phase2(&cp).unwrap();
         assert_eq!(run.load_phase2().unwrap().unwrap().metric, Some(metric));
+        // the fine-tuning's labels come back as they went in
+        let window = sama_sim::Trajectory::resolve("heart").unwrap().window(1.0);
+        let e = sama_sim::EnvParams::from_array([1.5; 13]);
+        cp.labels.data.push_context(&window, &e);
+        cp.labels.data.push_sample(
+            &sama_sim::State::from_fn(|i, _| i as f64),
+            &sama_sim::RotorThrusts::zeros(6),
+        );
+        cp.labels.z_hat = (0..8).map(|i| i as f32 - 3.5).collect();
+        run.save_phase2(&cp).unwrap();
+        assert_eq!(run.load_phase2().unwrap().unwrap().labels, cp.labels);
+        cp.labels = crate::finetune::Labels::new(6);
         // the MSE's checkpoint writes no such field
         cp.metric = None;
         run.save_phase2(&cp).unwrap();

@@ -9,12 +9,13 @@ use std::sync::Arc;
 mod common;
 
 use common::{world, World};
+use sama_learn::finetune::Labels;
 use sama_learn::net::{PhiTrainer, PHI_SPAN};
 use sama_learn::phase1::{
     run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
 };
 use sama_learn::phase2::{
-    rollout, rollouts, run_phase2, Phase2Config, Phase2Loss, Rollouts, Sensitivity,
+    rollout, rollouts, run_phase2, Phase2Config, Phase2Loss, Record, Rollouts, Sensitivity,
 };
 use sama_learn::weights::PolicyWeights;
 use sama_learn::SamaController;
@@ -42,9 +43,11 @@ fn base(w: &World) -> PolicyWeights {
     .weights
 }
 
+/// The paper's Phase 2 (pi frozen) at a small size.
 fn small() -> Phase2Config {
     Phase2Config {
         iterations: 3,
+        finetune_iterations: 0,
         rollouts_per_iteration: 2,
         updates_per_iteration: 4,
         chunks_per_batch: 2,
@@ -66,9 +69,17 @@ fn rollouts_fly_sama_and_parallel_equals_serial() {
     ));
     let bytes: Arc<[u8]> = weights.to_safetensors().into();
     let seeds = [11u64, 12, 13];
-    let par = rollouts(&setup, &w.scenario, &bytes, &seeds, false, false, &|| {}).unwrap();
+    let par = rollouts(
+        &setup,
+        &w.scenario,
+        &bytes,
+        &seeds,
+        Record::default(),
+        &|| {},
+    )
+    .unwrap();
     for (s, p) in seeds.iter().zip(&par) {
-        let one = rollout(&setup, &w.scenario, &bytes, *s, false, false).unwrap();
+        let one = rollout(&setup, &w.scenario, &bytes, *s, Record::default()).unwrap();
         assert_eq!(one.data, p.data);
         assert_eq!(one.z_hat, p.z_hat);
         assert_eq!(one.summary, p.summary);
@@ -131,7 +142,17 @@ fn uninterrupted(
     base: &PolicyWeights,
 ) -> sama_learn::phase2::Phase2Outcome {
     let mut store = MemoryStore::default();
-    run_phase2(&w.setup(), cfg, base, 5, &w.scenario, &mut store, &Quiet).unwrap()
+    run_phase2(
+        &w.setup(),
+        cfg,
+        base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -161,7 +182,7 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
 
     let mut store = MemoryStore::default();
     let stop = stop_in(1);
-    let err = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &stop).unwrap_err();
+    let err = run_phase2(&setup, &cfg, &base, None, 5, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     let cp = store.latest_phase2.as_mut().unwrap();
     assert_eq!(cp.iteration, 0, "only iteration 0 was saved");
@@ -175,9 +196,29 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         },
         ..small()
     };
-    let err = run_phase2(&setup, &other, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    let err = run_phase2(
+        &setup,
+        &other,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("phi_input"), "{err}");
-    let resumed = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap();
+    let resumed = run_phase2(
+        &setup,
+        &cfg,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed phi differs"
@@ -193,7 +234,17 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         iterations: 2,
         ..small()
     };
-    let err = run_phase2(&setup, &fewer, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    let err = run_phase2(
+        &setup,
+        &fewer,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("phase2.iterations"), "{err}");
 }
 
@@ -217,7 +268,7 @@ fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
 
     let mut store = MemoryStore::default();
     let stop = stop_in(1);
-    let err = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &stop).unwrap_err();
+    let err = run_phase2(&setup, &cfg, &base, None, 5, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     // M = ½ (I + M̂), M̂ = E[Jᵀ J] scaled to trace 8: symmetric, positive definite with a
     // diagonal ≥ ½, trace 8, not the identity
@@ -244,9 +295,29 @@ fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
     }
     assert!((0..64).any(|i| i % 9 != 0 && m[i].abs() > 1e-3));
     // the MSE's config on this checkpoint is refused and names the field
-    let err = run_phase2(&setup, &mse_cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap_err();
+    let err = run_phase2(
+        &setup,
+        &mse_cfg,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("loss"), "{err}");
-    let resumed = run_phase2(&setup, &cfg, &base, 5, &w.scenario, &mut store, &Quiet).unwrap();
+    let resumed = run_phase2(
+        &setup,
+        &cfg,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut store,
+        &Quiet,
+    )
+    .unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed phi differs"
@@ -299,4 +370,97 @@ fn metric_loss_is_the_mse_weighted_by_m() {
     first[0] = 8.0;
     let got = loss(Some(first));
     assert!((got - want).abs() < 1e-5 * want, "{got} against {want}");
+}
+
+/// `finetune_iterations` > 0: the last iterations fine-tune pi on ẑ with the expert's labels
+/// (mu untouched, phi as without it in the iterations before), need Phase 1's dataset, and a
+/// run stopped after a fine-tuning iteration resumes to the same weights.
+#[test]
+fn finetuning_pi_on_z_hat_changes_pi_only_and_resumes_to_the_same_weights() {
+    let w = world();
+    let setup = w.setup();
+    let p1 = Phase1Config {
+        method: Method::SamaFt,
+        iterations: 0,
+        epochs_first: 3,
+        eval_episodes: 1,
+        pi_hidden: 32,
+        mu_hidden: 16,
+        ..Phase1Config::default()
+    };
+    let mut p1_store = MemoryStore::default();
+    let base = run_phase1(&setup, &p1, 3, &w.scenario, &mut p1_store, &Quiet)
+        .unwrap()
+        .weights;
+    let data = p1_store.latest.unwrap().data;
+    let cfg = Phase2Config {
+        finetune_iterations: 2,
+        finetune_epochs: 2,
+        ..small()
+    };
+    let run = |store: &mut MemoryStore, progress: &dyn Progress| {
+        run_phase2(
+            &setup,
+            &cfg,
+            &base,
+            Some(&data),
+            5,
+            &w.scenario,
+            store,
+            progress,
+        )
+    };
+    let straight = run(&mut MemoryStore::default(), &Quiet).unwrap();
+    assert_ne!(straight.weights.pi, base.pi, "pi was not fine-tuned");
+    assert_eq!(straight.weights.mu, base.mu);
+    let pi_loss: Vec<Option<f64>> = straight.metrics.iter().map(|m| m.pi_loss).collect();
+    assert!(
+        pi_loss[0].is_none(),
+        "iteration 0 flies the true z: {pi_loss:?}"
+    );
+    assert!(
+        pi_loss[1..].iter().all(|l| l.is_some_and(f64::is_finite)),
+        "{pi_loss:?}"
+    );
+    // phi's first iteration is that of the paper's Phase 2
+    let plain = uninterrupted(
+        &w,
+        &Phase2Config {
+            iterations: 1,
+            ..small()
+        },
+        &base,
+    );
+    assert_eq!(straight.metrics[0].loss, plain.metrics[0].loss);
+
+    let err = run_phase2(
+        &setup,
+        &cfg,
+        &base,
+        None,
+        5,
+        &w.scenario,
+        &mut MemoryStore::default(),
+        &Quiet,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("finetune_iterations"), "{err}");
+
+    let mut store = MemoryStore::default();
+    let err = run(&mut store, &stop_in(2)).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    let cp = store.latest_phase2.as_mut().unwrap();
+    assert_eq!(cp.iteration, 1);
+    // the states of iteration 1's rollouts (this small policy leaves the track early), one
+    // ẑ each
+    assert!(!cp.labels.data.is_empty());
+    assert_eq!(cp.labels.z_hat.len(), 8 * cp.labels.data.len());
+    // as a run directory stores them: the labels through their bytes
+    cp.labels = Labels::from_bytes(&cp.labels.to_bytes(), 8).unwrap();
+    assert!(Labels::from_bytes(&cp.labels.to_bytes()[..100], 8).is_err());
+    let resumed = run(&mut store, &Quiet).unwrap();
+    assert!(
+        resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
+        "resumed weights differ"
+    );
 }
