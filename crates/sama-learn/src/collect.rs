@@ -24,6 +24,11 @@ use crate::policy::PolicyController;
 /// Expert labels per second (paper: 20 Hz, 200 per 10 s demonstration).
 pub const LABEL_HZ: f64 = 20.0;
 
+/// Control steps from one label to the next ([`LABEL_HZ`] at the 2 ms step: 25).
+pub(crate) fn label_every() -> usize {
+    (1.0 / (LABEL_HZ * sama_sim::DT_S)).round() as usize
+}
+
 /// What every demonstration of a run shares.
 #[derive(Debug, Clone, Copy)]
 pub struct CollectSetup<'a> {
@@ -152,7 +157,7 @@ pub fn collect_demo(
     let mut labeler = Labeler {
         expert: Expert::new(vehicle, setup.expert),
         student,
-        label_every: (1.0 / (LABEL_HZ * sama_sim::DT_S)).round() as usize,
+        label_every: label_every(),
         step: 0,
         n_augment: demo.n_augment,
         rng: seeded_rng(demo.seed, 0x7475_6265), // "tube"

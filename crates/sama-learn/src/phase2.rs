@@ -9,7 +9,9 @@
 //! Iteration 0 flies with the true
 //! z (β = 1: phi is still random, as in Phase 1's first demonstration); every later iteration
 //! flies with ẑ from the current phi (β = 0). Each iteration ends with an evaluation of `sama`
-//! on fixed realizations (APE, robustness, R² of ẑ) and a checkpoint.
+//! on fixed realizations (APE, robustness, R² of ẑ) and a checkpoint. In the last
+//! `finetune_iterations` (our addition) the expert also labels the rollouts and pi is
+//! fine-tuned on the ẑ it flew with ([`crate::finetune`]).
 //!
 //! Training cost: a rollout of T steps is T windows of 400 rows that share 399 of their rows
 //! with the next. A minibatch is `chunks_per_batch` chunks of `windows_per_chunk` consecutive
@@ -31,7 +33,7 @@ use sama_sim::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::collect::{CollectSetup, EvalSummary, LABEL_HZ};
+use crate::collect::{label_every, CollectSetup, EvalSummary};
 use crate::data::Dataset;
 use crate::features::{environment, N_ENV};
 use crate::finetune::{finetune_pi, Labels};
@@ -541,7 +543,7 @@ pub fn rollout(
         labeler: record.labels.then(|| Labeler {
             expert: Expert::new(setup.vehicle, setup.expert),
             vehicle: setup.vehicle.clone(),
-            every: (1.0 / (LABEL_HZ * sama_sim::DT_S)).round() as usize,
+            every: label_every(),
             labels: Labels::new(setup.vehicle.rotor_count()),
         }),
     };
