@@ -9,13 +9,10 @@
 //! it is, so phi's target does not move). Each fine-tuning iteration starts a fresh Adam (no
 //! state to checkpoint besides the labels).
 
-use rand::RngCore;
-use sama_sim::process::seeded_rng;
-
 use crate::data::Dataset;
 use crate::features::N_OBS;
 use crate::net::Trainer;
-use crate::phase1::{LearnError, Progress};
+use crate::phase1::{shuffle, LearnError, Progress};
 use crate::weights::PolicyWeights;
 
 /// Expert labels of Phase-2 rollouts and the ẑ each labelled step flew with.
@@ -142,14 +139,11 @@ pub(crate) fn finetune_pi(
         epochs as u64,
     );
     for epoch in 0..epochs {
-        let mut rng = seeded_rng(
+        shuffle(
+            &mut order,
             seed,
             FINETUNE_STREAM + ((iteration as u64) << 20) + epoch as u64,
         );
-        for i in (1..n).rev() {
-            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-            order.swap(i, j);
-        }
         let (mut sum, mut batches) = (0.0, 0usize);
         for chunk in order.chunks(b) {
             let rows = chunk.len();

@@ -402,6 +402,16 @@ pub fn final_eval_seeds(n: usize) -> Vec<u64> {
 const INIT_STREAM: u64 = 0x696e_6974; // "init"
 const SHUFFLE_STREAM: u64 = 0x7368_7566_0000_0000; // "shuf"
 
+/// Shuffles `order` in place by Fisher–Yates with draws from stream `stream` of `seed` (our own
+/// uniform draws: portable across rand versions).
+pub(crate) fn shuffle(order: &mut [u32], seed: u64, stream: u64) {
+    let mut rng = seeded_rng(seed, stream);
+    for i in (1..order.len()).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        order.swap(i, j);
+    }
+}
+
 /// A checkpoint of `section` that has done `done` of what the config counts as `last` (both
 /// iteration indices in Phase 1, both counts in Phase 2) can go on only if `done ≤ last`.
 pub(crate) fn check_resume_iterations(
@@ -609,15 +619,11 @@ fn train_epochs(
     let mut last = f64::NAN;
     progress.stage(&format!("iteration {iteration}: training"), epochs as u64);
     for epoch in 0..epochs {
-        let mut rng = seeded_rng(
+        shuffle(
+            &mut order,
             seed,
             SHUFFLE_STREAM + ((iteration as u64) << 20) + epoch as u64,
         );
-        // Fisher–Yates with our own uniform draws (portable across rand versions)
-        for i in (1..n).rev() {
-            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-            order.swap(i, j);
-        }
         let (mut sum, mut batches) = (0.0, 0usize);
         for chunk in order.chunks(b) {
             let rows = chunk.len();

@@ -21,7 +21,8 @@ use sama_learn::weights::PolicyWeights;
 use sama_learn::SamaController;
 use sama_sim::{run_episode, Environment, EpisodeConfig};
 
-fn base(w: &World) -> PolicyWeights {
+/// A small Phase-1 policy and its dataset.
+fn base_and_data(w: &World) -> (PolicyWeights, sama_learn::data::Dataset) {
     let cfg = Phase1Config {
         method: Method::SamaFt,
         iterations: 0,
@@ -31,16 +32,15 @@ fn base(w: &World) -> PolicyWeights {
         mu_hidden: 16,
         ..Phase1Config::default()
     };
-    run_phase1(
-        &w.setup(),
-        &cfg,
-        3,
-        &w.scenario,
-        &mut MemoryStore::default(),
-        &Quiet,
-    )
-    .unwrap()
-    .weights
+    let mut store = MemoryStore::default();
+    let weights = run_phase1(&w.setup(), &cfg, 3, &w.scenario, &mut store, &Quiet)
+        .unwrap()
+        .weights;
+    (weights, store.latest.unwrap().data)
+}
+
+fn base(w: &World) -> PolicyWeights {
+    base_and_data(w).0
 }
 
 /// The paper's Phase 2 (pi frozen) at a small size.
@@ -135,6 +135,18 @@ fn stop_in(iteration: usize) -> StopMidway {
     }
 }
 
+/// Phase 2 of `cfg` (seed 5) on `base` with `store` (the paper's: no Phase-1 data).
+fn phase2(
+    setup: &sama_learn::CollectSetup,
+    cfg: &Phase2Config,
+    base: &PolicyWeights,
+    scenario: &sama_sim::Scenario,
+    store: &mut MemoryStore,
+    progress: &dyn Progress,
+) -> Result<sama_learn::phase2::Phase2Outcome, sama_learn::LearnError> {
+    run_phase2(setup, cfg, base, None, 5, scenario, store, progress)
+}
+
 /// Phase 2 of `cfg` (seed 5) on `base`, uninterrupted.
 fn uninterrupted(
     w: &World,
@@ -142,17 +154,7 @@ fn uninterrupted(
     base: &PolicyWeights,
 ) -> sama_learn::phase2::Phase2Outcome {
     let mut store = MemoryStore::default();
-    run_phase2(
-        &w.setup(),
-        cfg,
-        base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap()
+    phase2(&w.setup(), cfg, base, &w.scenario, &mut store, &Quiet).unwrap()
 }
 
 #[test]
@@ -182,7 +184,7 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
 
     let mut store = MemoryStore::default();
     let stop = stop_in(1);
-    let err = run_phase2(&setup, &cfg, &base, None, 5, &w.scenario, &mut store, &stop).unwrap_err();
+    let err = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     let cp = store.latest_phase2.as_mut().unwrap();
     assert_eq!(cp.iteration, 0, "only iteration 0 was saved");
@@ -196,29 +198,9 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         },
         ..small()
     };
-    let err = run_phase2(
-        &setup,
-        &other,
-        &base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap_err();
+    let err = phase2(&setup, &other, &base, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("phi_input"), "{err}");
-    let resumed = run_phase2(
-        &setup,
-        &cfg,
-        &base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap();
+    let resumed = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &Quiet).unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed phi differs"
@@ -234,17 +216,7 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
         iterations: 2,
         ..small()
     };
-    let err = run_phase2(
-        &setup,
-        &fewer,
-        &base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap_err();
+    let err = phase2(&setup, &fewer, &base, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("phase2.iterations"), "{err}");
 }
 
@@ -268,7 +240,7 @@ fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
 
     let mut store = MemoryStore::default();
     let stop = stop_in(1);
-    let err = run_phase2(&setup, &cfg, &base, None, 5, &w.scenario, &mut store, &stop).unwrap_err();
+    let err = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &stop).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     // M = ½ (I + M̂), M̂ = E[Jᵀ J] scaled to trace 8: symmetric, positive definite with a
     // diagonal ≥ ½, trace 8, not the identity
@@ -295,29 +267,9 @@ fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
     }
     assert!((0..64).any(|i| i % 9 != 0 && m[i].abs() > 1e-3));
     // the MSE's config on this checkpoint is refused and names the field
-    let err = run_phase2(
-        &setup,
-        &mse_cfg,
-        &base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap_err();
+    let err = phase2(&setup, &mse_cfg, &base, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("loss"), "{err}");
-    let resumed = run_phase2(
-        &setup,
-        &cfg,
-        &base,
-        None,
-        5,
-        &w.scenario,
-        &mut store,
-        &Quiet,
-    )
-    .unwrap();
+    let resumed = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &Quiet).unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed phi differs"
@@ -379,20 +331,7 @@ fn metric_loss_is_the_mse_weighted_by_m() {
 fn finetuning_pi_on_z_hat_changes_pi_only_and_resumes_to_the_same_weights() {
     let w = world();
     let setup = w.setup();
-    let p1 = Phase1Config {
-        method: Method::SamaFt,
-        iterations: 0,
-        epochs_first: 3,
-        eval_episodes: 1,
-        pi_hidden: 32,
-        mu_hidden: 16,
-        ..Phase1Config::default()
-    };
-    let mut p1_store = MemoryStore::default();
-    let base = run_phase1(&setup, &p1, 3, &w.scenario, &mut p1_store, &Quiet)
-        .unwrap()
-        .weights;
-    let data = p1_store.latest.unwrap().data;
+    let (base, data) = base_and_data(&w);
     let cfg = Phase2Config {
         finetune_iterations: 2,
         finetune_epochs: 2,
@@ -433,12 +372,10 @@ fn finetuning_pi_on_z_hat_changes_pi_only_and_resumes_to_the_same_weights() {
     );
     assert_eq!(straight.metrics[0].loss, plain.metrics[0].loss);
 
-    let err = run_phase2(
+    let err = phase2(
         &setup,
         &cfg,
         &base,
-        None,
-        5,
         &w.scenario,
         &mut MemoryStore::default(),
         &Quiet,
