@@ -12,7 +12,7 @@
 use crate::data::Dataset;
 use crate::features::N_OBS;
 use crate::net::Trainer;
-use crate::phase1::{shuffle, LearnError, Progress};
+use crate::phase1::{normalized_sample, shuffle, LearnError, Progress};
 use crate::weights::PolicyWeights;
 
 /// Expert labels of Phase-2 rollouts and the ẑ each labelled step flew with.
@@ -158,12 +158,8 @@ pub(crate) fn finetune_pi(
                 } else {
                     (&labels.data, i - n1, &labels.z_hat)
                 };
-                data.observation(k, weights.ref_frame, o);
-                weights.obs_norm.apply_in_place(o);
+                normalized_sample(weights, data, k, o, &mut act[r * n_act..(r + 1) * n_act]);
                 z.copy_from_slice(&zs[k * n_lat..(k + 1) * n_lat]);
-                weights
-                    .act_norm
-                    .apply(data.action(k), &mut act[r * n_act..(r + 1) * n_act]);
             }
             // pi alone reads no e: one zero column stands in
             sum += trainer.step(input, vec![0.0; rows], act, rows);

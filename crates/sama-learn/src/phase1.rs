@@ -412,6 +412,20 @@ pub(crate) fn shuffle(order: &mut [u32], seed: u64, stream: u64) {
     }
 }
 
+/// Sample `i` of `data` as the networks train on it: its observation normalized into `o`
+/// ([`N_OBS`]) and its label normalized into `a`.
+pub(crate) fn normalized_sample(
+    weights: &PolicyWeights,
+    data: &Dataset,
+    i: usize,
+    o: &mut [f32],
+    a: &mut [f32],
+) {
+    data.observation(i, weights.ref_frame, o);
+    weights.obs_norm.apply_in_place(o);
+    weights.act_norm.apply(data.action(i), a);
+}
+
 /// A checkpoint of `section` that has done `done` of what the config counts as `last` (both
 /// iteration indices in Phase 1, both counts in Phase 2) can go on only if `done ≤ last`.
 pub(crate) fn check_resume_iterations(
@@ -632,17 +646,18 @@ fn train_epochs(
             let mut act = vec![0.0f32; rows * n_act];
             for (r, &i) in chunk.iter().enumerate() {
                 let i = i as usize;
-                let o = &mut obs[r * N_OBS..(r + 1) * N_OBS];
-                data.observation(i, weights.ref_frame, o);
-                weights.obs_norm.apply_in_place(o);
+                normalized_sample(
+                    weights,
+                    data,
+                    i,
+                    &mut obs[r * N_OBS..(r + 1) * N_OBS],
+                    &mut act[r * n_act..(r + 1) * n_act],
+                );
                 if with_env {
                     weights
                         .env_norm
                         .apply(data.environment(i), &mut env[r * N_ENV..(r + 1) * N_ENV]);
                 }
-                weights
-                    .act_norm
-                    .apply(data.action(i), &mut act[r * n_act..(r + 1) * n_act]);
             }
             if !with_env {
                 env = vec![0.0; rows];
