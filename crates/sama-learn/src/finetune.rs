@@ -6,13 +6,13 @@
 //! expert labels the states of Phase 2's rollouts at 20 Hz (flown by `sama` with ẑ, as in
 //! Phase 1's DAgger), and pi takes `finetune_epochs` epochs of Adam on the labels with the ẑ it
 //! flew with, [o_n, ẑ] → u*, together with Phase 1's dataset on [o_n, mu(e)] → u* (mu stays as
-//! it is, so phi's target does not move). Each fine-tuning iteration starts a fresh Adam (no
-//! state to checkpoint besides the labels).
+//! it is, so phi's target does not move). Each fine-tuning iteration starts a fresh Adam, or
+//! goes on with the previous one's (`[phase2] finetune_optimizer = "carried"`, checkpointed).
 
 use crate::data::Dataset;
 use crate::features::N_OBS;
 use crate::net::Trainer;
-use crate::phase1::{normalized_sample, shuffle, LearnError, Progress};
+use crate::phase1::{normalized_sample, run_epochs, LearnError, Progress};
 use crate::weights::PolicyWeights;
 
 /// Expert labels of Phase-2 rollouts and the ẑ each labelled step flew with.
@@ -90,22 +90,23 @@ impl Labels {
 
 const FINETUNE_STREAM: u64 = 0x7069_6674_0000_0000; // "pift"
 
-/// `epochs` epochs of Adam (rate `lr`, minibatches of `batch`) on pi of `weights` over Phase 1's
-/// `phase1` data with z = mu(e) and the `labels` with their ẑ; minibatches shuffled by (seed,
-/// iteration, epoch). Writes the new pi into `weights` and returns the last epoch's mean
-/// batch loss.
+/// `epochs` epochs of Adam (rate `lr`, minibatches of `batch`; its state from `optimizer` if
+/// given, else fresh) on pi of `weights` over Phase 1's `phase1` data with z = mu(e) and the
+/// `labels` with their ẑ; minibatches shuffled by (seed, iteration, epoch). Writes the new pi
+/// into `weights` and returns the last epoch's mean batch loss and Adam's state.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finetune_pi(
     weights: &mut PolicyWeights,
     phase1: &Dataset,
     labels: &Labels,
+    optimizer: Option<Vec<u8>>,
     epochs: usize,
     lr: f64,
     batch: usize,
     seed: u64,
     iteration: usize,
     progress: &dyn Progress,
-) -> Result<f64, LearnError> {
+) -> Result<(f64, Vec<u8>), LearnError> {
     // z = mu(e) as the policy computes it onboard (the targets of phi, the same bits)
     let bad = |rule: String| LearnError::File {
         file: "<policy>".into(),
@@ -128,24 +129,25 @@ pub(crate) fn finetune_pi(
     let mut alone = weights.clone();
     alone.mu = None;
     alone.phi = None;
-    let mut trainer = Trainer::new(&alone, lr);
+    let mut trainer = match optimizer {
+        None => Trainer::new(&alone, lr),
+        Some(bytes) => Trainer::resume(&alone, lr, bytes).map_err(|e| LearnError::File {
+            file: "phase-2 checkpoint".into(),
+            rule: format!("pi's optimizer state: {e}"),
+        })?,
+    };
     let n1 = phase1.len();
+    let stage = format!("phase 2, iteration {iteration}: fine-tuning pi on ẑ");
+    let stream = FINETUNE_STREAM + ((iteration as u64) << 20);
     let n = n1 + labels.data.len();
-    let b = batch.min(n.max(1));
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    let mut last = f64::NAN;
-    progress.stage(
-        &format!("phase 2, iteration {iteration}: fine-tuning pi on ẑ"),
-        epochs as u64,
-    );
-    for epoch in 0..epochs {
-        shuffle(
-            &mut order,
-            seed,
-            FINETUNE_STREAM + ((iteration as u64) << 20) + epoch as u64,
-        );
-        let (mut sum, mut batches) = (0.0, 0usize);
-        for chunk in order.chunks(b) {
+    let last = run_epochs(
+        n,
+        batch,
+        epochs,
+        (seed, stream),
+        &stage,
+        progress,
+        |chunk| {
             let rows = chunk.len();
             let mut input = vec![0.0f32; rows * n_in];
             let mut act = vec![0.0f32; rows * n_act];
@@ -162,18 +164,14 @@ pub(crate) fn finetune_pi(
                 z.copy_from_slice(&zs[k * n_lat..(k + 1) * n_lat]);
             }
             // pi alone reads no e: one zero column stands in
-            sum += trainer.step(input, vec![0.0; rows], act, rows);
-            batches += 1;
-        }
-        last = sum / batches.max(1) as f64;
-        progress.advance(1);
-        if progress.should_stop() {
-            progress.finish();
-            return Err(LearnError::Interrupted);
-        }
-    }
-    progress.finish();
+            trainer.step(input, vec![0.0; rows], act, rows)
+        },
+    )?;
     trainer.write_into(&mut alone);
     weights.pi = alone.pi;
-    Ok(last)
+    let adam = trainer.optimizer_bytes().map_err(|e| LearnError::File {
+        file: "phase-2 checkpoint".into(),
+        rule: format!("pi's optimizer state: {e}"),
+    })?;
+    Ok((last, adam))
 }

@@ -25,7 +25,9 @@ pub use phase1::{
     run_phase1, Checkpoint, CheckpointStore, IterationMetrics, LearnError, MemoryStore, Method,
     Phase1Config, Progress, Quiet,
 };
-pub use phase2::{run_phase2, AdaptationSummary, Phase2Config, Phase2Loss, Phase2Store};
+pub use phase2::{
+    run_phase2, AdaptationSummary, FinetuneOptimizer, Phase2Config, Phase2Loss, Phase2Store,
+};
 pub use policy::{PolicyController, SamaController};
 pub use run::{RunDir, TrainConfig, RUN_FORMAT};
 pub use weights::{PolicyWeights, WeightsError};

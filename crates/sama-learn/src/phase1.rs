@@ -625,21 +625,18 @@ fn train_epochs(
     epochs: usize,
     progress: &dyn Progress,
 ) -> Result<f64, LearnError> {
-    let n = data.len();
-    let b = cfg.batch_size.min(n.max(1));
     let n_act = data.n_act;
     let with_env = weights.mu.is_some();
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    let mut last = f64::NAN;
-    progress.stage(&format!("iteration {iteration}: training"), epochs as u64);
-    for epoch in 0..epochs {
-        shuffle(
-            &mut order,
-            seed,
-            SHUFFLE_STREAM + ((iteration as u64) << 20) + epoch as u64,
-        );
-        let (mut sum, mut batches) = (0.0, 0usize);
-        for chunk in order.chunks(b) {
+    let stage = format!("iteration {iteration}: training");
+    let stream = SHUFFLE_STREAM + ((iteration as u64) << 20);
+    run_epochs(
+        data.len(),
+        cfg.batch_size,
+        epochs,
+        (seed, stream),
+        &stage,
+        progress,
+        |chunk| {
             let rows = chunk.len();
             let mut obs = vec![0.0f32; rows * N_OBS];
             let mut env = vec![0.0f32; if with_env { rows * N_ENV } else { 0 }];
@@ -662,7 +659,33 @@ fn train_epochs(
             if !with_env {
                 env = vec![0.0; rows];
             }
-            sum += trainer.step(obs, env, act, rows);
+            trainer.step(obs, env, act, rows)
+        },
+    )
+}
+
+/// `epochs` epochs of minibatches of `batch` over `n` samples: each epoch shuffles the indices
+/// by (`seed`, `stream` + epoch) of `shuffle` and hands `step` one minibatch of them after
+/// another, `step` returns its loss. Shown as stage `stage`, one tick per epoch, and stopped
+/// between epochs when `progress` asks. Returns the last epoch's mean minibatch loss.
+pub(crate) fn run_epochs(
+    n: usize,
+    batch: usize,
+    epochs: usize,
+    (seed, stream): (u64, u64),
+    stage: &str,
+    progress: &dyn Progress,
+    mut step: impl FnMut(&[u32]) -> f64,
+) -> Result<f64, LearnError> {
+    let b = batch.min(n.max(1));
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let mut last = f64::NAN;
+    progress.stage(stage, epochs as u64);
+    for epoch in 0..epochs {
+        shuffle(&mut order, seed, stream + epoch as u64);
+        let (mut sum, mut batches) = (0.0, 0usize);
+        for chunk in order.chunks(b) {
+            sum += step(chunk);
             batches += 1;
         }
         last = sum / batches.max(1) as f64;

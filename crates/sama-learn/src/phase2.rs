@@ -82,8 +82,22 @@ pub struct Phase2Config {
     pub finetune_iterations: usize,
     /// Epochs of each fine-tuning iteration over Phase 1's data and the labels so far.
     pub finetune_epochs: usize,
-    /// Adam's learning rate of the fine-tuning (a fresh Adam each iteration).
+    /// Adam's learning rate of the fine-tuning.
     pub finetune_learning_rate: f64,
+    /// Whether each fine-tuning iteration starts a fresh Adam (`per-iteration`, what a run or
+    /// reproduction written before, without the key, keeps) or goes on with the previous
+    /// iteration's state (`carried`, checkpointed).
+    pub finetune_optimizer: FinetuneOptimizer,
+}
+
+/// Adam's state across the fine-tuning iterations ([`Phase2Config::finetune_optimizer`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FinetuneOptimizer {
+    /// A fresh Adam in each fine-tuning iteration.
+    PerIteration,
+    /// One Adam from the first fine-tuning iteration to the last.
+    Carried,
 }
 
 /// The regression loss of Phase 2 ([`Phase2Config::loss`]).
@@ -118,6 +132,7 @@ impl Default for Phase2Config {
             finetune_iterations: 6,
             finetune_epochs: 10,
             finetune_learning_rate: 3e-4,
+            finetune_optimizer: FinetuneOptimizer::PerIteration,
         }
     }
 }
@@ -655,6 +670,9 @@ pub struct Phase2Checkpoint {
     pub metric: Option<Vec<f32>>,
     /// The expert's labels of the fine-tuning iterations so far (empty without them).
     pub labels: Labels,
+    /// Adam's state of the fine-tuning of pi, with [`FinetuneOptimizer::Carried`] after a
+    /// fine-tuning iteration.
+    pub pi_optimizer: Option<Vec<u8>>,
 }
 
 /// Where Phase-2 checkpoints go.
@@ -730,80 +748,101 @@ pub fn run_phase2(
         file: "checkpoint optimizer state".into(),
         rule,
     };
-    let (mut weights, mut trainer, mut data, mut metrics, first, mut metric, mut labels) =
-        match store.load_phase2()? {
-            Some(cp) => {
-                let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
+    let carried = cfg.finetune_optimizer == FinetuneOptimizer::Carried;
+    let (
+        mut weights,
+        mut trainer,
+        mut data,
+        mut metrics,
+        first,
+        mut metric,
+        mut labels,
+        mut pi_optimizer,
+    ) = match store.load_phase2()? {
+        Some(cp) => {
+            let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
+                file: "phase-2 checkpoint".into(),
+                rule: "the checkpoint's policy has no phi".into(),
+            })?;
+            crate::phase1::check_resume_iterations(cp.iteration + 1, cfg.iterations, "phase2")?;
+            // the stored rollouts and phi's first layer are rows of the checkpoint's kind
+            if cp.weights.phi_input != cfg.phi_input {
+                return Err(LearnError::File {
                     file: "phase-2 checkpoint".into(),
-                    rule: "the checkpoint's policy has no phi".into(),
-                })?;
-                crate::phase1::check_resume_iterations(cp.iteration + 1, cfg.iterations, "phase2")?;
-                // the stored rollouts and phi's first layer are rows of the checkpoint's kind
-                if cp.weights.phi_input != cfg.phi_input {
-                    return Err(LearnError::File {
-                        file: "phase-2 checkpoint".into(),
-                        rule: format!(
+                    rule: format!(
                         "phi_input: the checkpoint was trained with \"{}\", the config asks for \
                          \"{}\" (set [phase2] phi_input back, or train Phase 2 afresh)",
                         cp.weights.phi_input.as_str(),
                         cfg.phi_input.as_str()
                     ),
-                    });
-                }
-                if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
-                    return Err(LearnError::File {
-                        file: "phase-2 checkpoint".into(),
-                        rule:
-                            "loss: the checkpoint was trained with the other [phase2] loss (set it \
+                });
+            }
+            if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
+                return Err(LearnError::File {
+                    file: "phase-2 checkpoint".into(),
+                    rule: "loss: the checkpoint was trained with the other [phase2] loss (set it \
                            back, or train Phase 2 afresh)"
-                                .into(),
-                    });
-                }
-                let mut trainer = PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer))
-                    .map_err(file_err)?;
-                if let Some(m) = &cp.metric {
-                    if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
-                        return Err(LearnError::File {
+                        .into(),
+                });
+            }
+            let mut trainer =
+                PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
+            if let Some(m) = &cp.metric {
+                if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
+                    return Err(LearnError::File {
                         file: "phase-2 checkpoint".into(),
                         rule: format!(
                             "metric: {} values, the loss's M is {n_latent} × {n_latent} finite ones",
                             m.len()
                         ),
                     });
-                    }
-                    trainer.set_metric(m, n_latent);
                 }
-                (
-                    cp.weights,
-                    trainer,
-                    cp.data,
-                    cp.metrics,
-                    cp.iteration + 1,
-                    cp.metric,
-                    cp.labels,
-                )
+                trainer.set_metric(m, n_latent);
             }
-            None => {
-                let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
-                let input = cfg.phi_input;
-                let row_len = input.row_len(n_act);
-                let phi = PhiWeights::init(row_len, n_latent, &mut rng);
-                let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
-                let mut w = base.clone();
-                w.phi = Some(phi);
-                w.phi_input = input;
-                let labels = Labels::new(n_act);
-                (
-                    w,
-                    trainer,
-                    Rollouts::new(row_len),
-                    Vec::new(),
-                    0,
-                    None,
-                    labels,
-                )
+            // a carried Adam is in the checkpoint after the first fine-tuning iteration
+            if cp.pi_optimizer.is_some() != (carried && !cp.labels.data.is_empty()) {
+                return Err(LearnError::File {
+                    file: "phase-2 checkpoint".into(),
+                    rule: format!(
+                        "finetune_optimizer: the checkpoint was trained with \"{}\" (set it \
+                             back, or train Phase 2 afresh)",
+                        if carried { "per-iteration" } else { "carried" }
+                    ),
+                });
             }
-        };
+            (
+                cp.weights,
+                trainer,
+                cp.data,
+                cp.metrics,
+                cp.iteration + 1,
+                cp.metric,
+                cp.labels,
+                cp.pi_optimizer,
+            )
+        }
+        None => {
+            let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
+            let input = cfg.phi_input;
+            let row_len = input.row_len(n_act);
+            let phi = PhiWeights::init(row_len, n_latent, &mut rng);
+            let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
+            let mut w = base.clone();
+            w.phi = Some(phi);
+            w.phi_input = input;
+            let labels = Labels::new(n_act);
+            (
+                w,
+                trainer,
+                Rollouts::new(row_len),
+                Vec::new(),
+                0,
+                None,
+                labels,
+                None,
+            )
+        }
+    };
     let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);
     for it in first..cfg.iterations {
         let t0 = Instant::now();
@@ -848,17 +887,22 @@ pub fn run_phase2(
         let loss = train_updates(&mut trainer, &data, cfg, seed, it, progress)?;
         weights.phi = Some(trainer.weights());
         let pi_loss = match phase1_data {
-            Some(d) if finetune => Some(finetune_pi(
-                &mut weights,
-                d,
-                &labels,
-                cfg.finetune_epochs,
-                cfg.finetune_learning_rate,
-                FINETUNE_BATCH,
-                seed,
-                it,
-                progress,
-            )?),
+            Some(d) if finetune => {
+                let (loss, adam) = finetune_pi(
+                    &mut weights,
+                    d,
+                    &labels,
+                    pi_optimizer.take(),
+                    cfg.finetune_epochs,
+                    cfg.finetune_learning_rate,
+                    FINETUNE_BATCH,
+                    seed,
+                    it,
+                    progress,
+                )?;
+                pi_optimizer = carried.then_some(adam);
+                Some(loss)
+            }
             _ => None,
         };
         let train_s = t1.elapsed().as_secs_f64();
@@ -900,6 +944,7 @@ pub fn run_phase2(
             metrics: metrics.clone(),
             metric: metric.clone(),
             labels: labels.clone(),
+            pi_optimizer: pi_optimizer.clone(),
         })?;
     }
     if metrics.is_empty() {

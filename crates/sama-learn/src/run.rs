@@ -179,6 +179,9 @@ struct Phase2Index {
     /// finetune_iterations`), all in one file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     labels: Option<String>,
+    /// Adam's state of the fine-tuning of pi (`finetune_optimizer = "carried"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pi_optimizer: Option<String>,
 }
 
 impl RunDir {
@@ -233,7 +236,12 @@ impl RunDir {
         let mut config: TrainConfig = parse_toml(&text, &file)?;
         let lacks = phase2_keys_lacking(
             &text,
-            ["learning_rate_final", "loss", "finetune_iterations"],
+            [
+                "learning_rate_final",
+                "loss",
+                "finetune_iterations",
+                "finetune_optimizer",
+            ],
         );
         if lacks[0] {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
@@ -243,6 +251,9 @@ impl RunDir {
         }
         if lacks[2] {
             config.phase2.finetune_iterations = 0;
+        }
+        if lacks[3] {
+            config.phase2.finetune_optimizer = crate::phase2::FinetuneOptimizer::PerIteration;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -498,8 +509,13 @@ impl Phase2Store for RunDir {
                     .map_err(|rule| file_err(&path, rule))?
             }
         };
+        let pi_optimizer = match &index.pi_optimizer {
+            None => None,
+            Some(name) => Some(self.read_optimizer("phase2.json", name)?),
+        };
         Ok(Some(Phase2Checkpoint {
             labels,
+            pi_optimizer,
             iteration: index.iteration,
             metrics: self.read_metrics(2, index.iteration)?,
             weights,
@@ -523,10 +539,16 @@ impl Phase2Store for RunDir {
             optimizer: format!("{stem}.adam"),
             data,
             metric: c.metric.clone(),
-            labels: (!c.labels.data.is_empty()).then(|| "phase2-labels.bin".to_string()),
+            // this iteration's own files, so that a kill before the index leaves the last
+            // iteration's intact
+            labels: (!c.labels.data.is_empty()).then(|| format!("{stem}.labels")),
+            pi_optimizer: c.pi_optimizer.as_ref().map(|_| format!("{stem}.pi-adam")),
         };
         if let Some(name) = &index.labels {
             write(&dir.join(name), &c.labels.to_bytes())?;
+        }
+        if let (Some(name), Some(bytes)) = (&index.pi_optimizer, &c.pi_optimizer) {
+            write(&dir.join(name), bytes)?;
         }
         write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
         write(&dir.join(&index.optimizer), &c.optimizer)?;
@@ -541,9 +563,11 @@ impl Phase2Store for RunDir {
         let json = serde_json::to_vec_pretty(&index).map_err(|e| file_err(&dir, e.to_string()))?;
         write(&dir.join("phase2.json"), &json)?;
         if c.iteration > 0 {
-            for ext in ["safetensors", "adam"] {
+            for ext in ["safetensors", "adam", "labels", "pi-adam"] {
                 let _ = std::fs::remove_file(dir.join(format!("phase2-{}.{ext}", c.iteration - 1)));
             }
+            // the one label file of a run written in session 19
+            let _ = std::fs::remove_file(dir.join("phase2-labels.bin"));
         }
         Ok(())
     }
@@ -552,8 +576,9 @@ impl Phase2Store for RunDir {
 /// A run's own `config.toml` is fully resolved, so a `[phase2]` without a key was written
 /// before that key had a default other than what the run was trained with: without
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
-/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi. It is
-/// read so, and a resumed run goes on as it began. One parse for all `keys`.
+/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi, without
+/// `finetune_optimizer` (before session 20) a fresh Adam per fine-tuning iteration. It is read
+/// so, and a resumed run goes on as it began. One parse for all `keys`.
 fn phase2_keys_lacking<const N: usize>(text: &str, keys: [&str; N]) -> [bool; N] {
     let table = text.parse::<toml::Table>().ok();
     let p2 = table
@@ -639,6 +664,7 @@ mod tests {
             metrics: Vec::new(),
             metric: Some(metric.clone()),
             labels: crate::finetune::Labels::new(6),
+            pi_optimizer: None,
         };
         run.save_phase2(&cp).unwrap();
         assert_eq!(run.load_phase2().unwrap().unwrap().metric, Some(metric));
@@ -651,9 +677,21 @@ mod tests {
             &sama_sim::RotorThrusts::zeros(6),
         );
         cp.labels.z_hat = (0..8).map(|i| i as f32 - 3.5).collect();
+        // and so does a carried Adam of the fine-tuning
+        let mut pi_alone = cp.weights.clone();
+        pi_alone.mu = None;
+        pi_alone.phi = None;
+        cp.pi_optimizer = Some(
+            crate::net::Trainer::new(&pi_alone, 1e-3)
+                .optimizer_bytes()
+                .unwrap(),
+        );
         run.save_phase2(&cp).unwrap();
-        assert_eq!(run.load_phase2().unwrap().unwrap().labels, cp.labels);
+        let back = run.load_phase2().unwrap().unwrap();
+        assert_eq!(back.labels, cp.labels);
+        assert_eq!(back.pi_optimizer, cp.pi_optimizer);
         cp.labels = crate::finetune::Labels::new(6);
+        cp.pi_optimizer = None;
         // the MSE's checkpoint writes no such field
         cp.metric = None;
         run.save_phase2(&cp).unwrap();

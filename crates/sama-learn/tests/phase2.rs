@@ -15,7 +15,8 @@ use sama_learn::phase1::{
     run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
 };
 use sama_learn::phase2::{
-    rollout, rollouts, run_phase2, Phase2Config, Phase2Loss, Record, Rollouts, Sensitivity,
+    rollout, rollouts, run_phase2, FinetuneOptimizer, Phase2Config, Phase2Loss, Record, Rollouts,
+    Sensitivity,
 };
 use sama_learn::weights::PolicyWeights;
 use sama_learn::SamaController;
@@ -396,6 +397,61 @@ fn finetuning_pi_on_z_hat_changes_pi_only_and_resumes_to_the_same_weights() {
     cp.labels = Labels::from_bytes(&cp.labels.to_bytes(), 8).unwrap();
     assert!(Labels::from_bytes(&cp.labels.to_bytes()[..100], 8).is_err());
     let resumed = run(&mut store, &Quiet).unwrap();
+    assert!(
+        resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
+        "resumed weights differ"
+    );
+}
+
+/// `finetune_optimizer = "carried"`: one Adam across the fine-tuning iterations, in the
+/// checkpoint after the first of them; it changes pi against a fresh Adam per iteration, a run
+/// stopped after a fine-tuning iteration resumes to the same weights, and a checkpoint of the
+/// other setting is refused.
+#[test]
+fn a_carried_finetuning_adam_is_checkpointed_and_resumes_to_the_same_weights() {
+    let w = world();
+    let setup = w.setup();
+    let (base, data) = base_and_data(&w);
+    let per_iteration = Phase2Config {
+        finetune_iterations: 2,
+        finetune_epochs: 2,
+        ..small()
+    };
+    let carried = Phase2Config {
+        finetune_optimizer: FinetuneOptimizer::Carried,
+        ..per_iteration.clone()
+    };
+    let run = |cfg: &Phase2Config, store: &mut MemoryStore, progress: &dyn Progress| {
+        run_phase2(
+            &setup,
+            cfg,
+            &base,
+            Some(&data),
+            5,
+            &w.scenario,
+            store,
+            progress,
+        )
+    };
+    let straight = run(&carried, &mut MemoryStore::default(), &Quiet).unwrap();
+    let fresh = run(&per_iteration, &mut MemoryStore::default(), &Quiet).unwrap();
+    // iteration 1 starts Adam afresh either way; iteration 2 goes on with its moments
+    assert_eq!(straight.metrics[1].pi_loss, fresh.metrics[1].pi_loss);
+    assert_ne!(
+        straight.weights.pi, fresh.weights.pi,
+        "Adam was not carried"
+    );
+
+    let mut store = MemoryStore::default();
+    let err = run(&carried, &mut store, &stop_in(2)).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    let cp = store.latest_phase2.as_ref().unwrap();
+    assert_eq!(cp.iteration, 1);
+    assert!(cp.pi_optimizer.is_some());
+    let mut other = store.clone();
+    let err = run(&per_iteration, &mut other, &Quiet).unwrap_err();
+    assert!(err.to_string().contains("finetune_optimizer"), "{err}");
+    let resumed = run(&carried, &mut store, &Quiet).unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed weights differ"
