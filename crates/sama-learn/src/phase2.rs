@@ -749,16 +749,7 @@ pub fn run_phase2(
         rule,
     };
     let carried = cfg.finetune_optimizer == FinetuneOptimizer::Carried;
-    let (
-        mut weights,
-        mut trainer,
-        mut data,
-        mut metrics,
-        first,
-        mut metric,
-        mut labels,
-        mut pi_optimizer,
-    ) = match store.load_phase2()? {
+    let (state, mut trainer, first) = match store.load_phase2()? {
         Some(cp) => {
             let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
                 file: "phase-2 checkpoint".into(),
@@ -785,8 +776,8 @@ pub fn run_phase2(
                         .into(),
                 });
             }
-            let mut trainer =
-                PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer)).map_err(file_err)?;
+            let mut trainer = PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer.clone()))
+                .map_err(file_err)?;
             if let Some(m) = &cp.metric {
                 if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
                     return Err(LearnError::File {
@@ -810,16 +801,8 @@ pub fn run_phase2(
                     ),
                 });
             }
-            (
-                cp.weights,
-                trainer,
-                cp.data,
-                cp.metrics,
-                cp.iteration + 1,
-                cp.metric,
-                cp.labels,
-                cp.pi_optimizer,
-            )
+            let first = cp.iteration + 1;
+            (cp, trainer, first)
         }
         None => {
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
@@ -830,19 +813,29 @@ pub fn run_phase2(
             let mut w = base.clone();
             w.phi = Some(phi);
             w.phi_input = input;
-            let labels = Labels::new(n_act);
-            (
-                w,
-                trainer,
-                Rollouts::new(row_len),
-                Vec::new(),
-                0,
-                None,
-                labels,
-                None,
-            )
+            let fresh = Phase2Checkpoint {
+                iteration: 0,
+                weights: w,
+                optimizer: Vec::new(),
+                data: Rollouts::new(row_len),
+                new_from: 0,
+                metrics: Vec::new(),
+                metric: None,
+                labels: Labels::new(n_act),
+                pi_optimizer: None,
+            };
+            (fresh, trainer, 0)
         }
     };
+    let Phase2Checkpoint {
+        mut weights,
+        mut data,
+        mut metrics,
+        mut metric,
+        mut labels,
+        mut pi_optimizer,
+        ..
+    } = state;
     let seeds = crate::phase1::eval_seeds(cfg.eval_episodes);
     for it in first..cfg.iterations {
         let t0 = Instant::now();
