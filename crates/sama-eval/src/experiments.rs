@@ -362,9 +362,6 @@ impl ReproduceDir {
                 p2.entry("loss").or_insert_with(|| "mse".into());
                 // written before pi was fine-tuned on ẑ by default (session 19)
                 p2.entry("finetune_iterations").or_insert(0.into());
-                // written before the fine-tuning's Adam could be carried (session 20)
-                p2.entry("finetune_optimizer")
-                    .or_insert_with(|| "per-iteration".into());
             }
             let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {

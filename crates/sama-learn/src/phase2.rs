@@ -84,9 +84,9 @@ pub struct Phase2Config {
     pub finetune_epochs: usize,
     /// Adam's learning rate of the fine-tuning.
     pub finetune_learning_rate: f64,
-    /// Whether each fine-tuning iteration starts a fresh Adam (`per-iteration`, what a run or
-    /// reproduction written before, without the key, keeps) or goes on with the previous
-    /// iteration's state (`carried`, checkpointed).
+    /// Whether each fine-tuning iteration starts a fresh Adam (`per-iteration`, the default)
+    /// or goes on with the previous iteration's state (`carried`, checkpointed; measured in
+    /// session 20 to change nothing, docs/adaptation.md).
     pub finetune_optimizer: FinetuneOptimizer,
 }
 

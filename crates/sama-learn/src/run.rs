@@ -176,7 +176,7 @@ struct Phase2Index {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     metric: Option<Vec<f32>>,
     /// The expert's labels of the fine-tuning iterations so far (`[phase2]
-    /// finetune_iterations`), all in one file.
+    /// finetune_iterations`), all in the last iteration's file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     labels: Option<String>,
     /// Adam's state of the fine-tuning of pi (`finetune_optimizer = "carried"`).
@@ -236,12 +236,7 @@ impl RunDir {
         let mut config: TrainConfig = parse_toml(&text, &file)?;
         let lacks = phase2_keys_lacking(
             &text,
-            [
-                "learning_rate_final",
-                "loss",
-                "finetune_iterations",
-                "finetune_optimizer",
-            ],
+            ["learning_rate_final", "loss", "finetune_iterations"],
         );
         if lacks[0] {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
@@ -251,9 +246,6 @@ impl RunDir {
         }
         if lacks[2] {
             config.phase2.finetune_iterations = 0;
-        }
-        if lacks[3] {
-            config.phase2.finetune_optimizer = crate::phase2::FinetuneOptimizer::PerIteration;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -576,9 +568,8 @@ impl Phase2Store for RunDir {
 /// A run's own `config.toml` is fully resolved, so a `[phase2]` without a key was written
 /// before that key had a default other than what the run was trained with: without
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
-/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi, without
-/// `finetune_optimizer` (before session 20) a fresh Adam per fine-tuning iteration. It is read
-/// so, and a resumed run goes on as it began. One parse for all `keys`.
+/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi. It is
+/// read so, and a resumed run goes on as it began. One parse for all `keys`.
 fn phase2_keys_lacking<const N: usize>(text: &str, keys: [&str; N]) -> [bool; N] {
     let table = text.parse::<toml::Table>().ok();
     let p2 = table
