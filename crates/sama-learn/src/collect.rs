@@ -6,6 +6,12 @@
 //! N_samples states x⁺ drawn uniformly from x̌₀* ⊕ Z, labelled u⁺ = ǔ₀* + K (x⁺ − x̌₀*) (eq. 2)
 //! and mapped to rotor thrusts with the true allocation.
 //!
+//! With counterfactual labels (our addition, `[phase1] relabels_per_label`) each labelled step
+//! also adds the expert's action at the same state and reference for other parameter vectors
+//! e′ drawn from the training ranges: pi then sees every visited state with latents that the
+//! closed loop does not pair with it (a large force at a tilt that the trajectory, not the
+//! force, asked for; docs/learning.md).
+//!
 //! Demonstrations run in parallel (rayon); each has its own seeds, so the parallel result
 //! equals the serial one.
 
@@ -14,8 +20,9 @@ use rayon::prelude::*;
 use sama_control::{Expert, RtmpcConfig};
 use sama_sim::process::{seeded_rng, uniform};
 use sama_sim::{
-    run_episode, Access, Controller, ControllerStats, Environment, EpisodeConfig, EpisodeEnd,
-    EpisodeSummary, Observation, RotorThrusts, Scenario, State, Trajectory, Vehicle,
+    run_episode, Access, Controller, ControllerStats, EnvParams, Environment, EpisodeConfig,
+    EpisodeEnd, EpisodeSummary, Observation, ParamRanges, RotorThrusts, Scenario, State,
+    Trajectory, Vehicle,
 };
 
 use crate::data::Dataset;
@@ -51,6 +58,9 @@ pub struct Demo {
     pub expert_flies: bool,
     /// Tube samples per labelled step (0: no augmentation).
     pub n_augment: usize,
+    /// Counterfactual labels per labelled step: the expert at the same state and reference
+    /// with e′ drawn from the scenario's base ranges (0: none).
+    pub n_relabel: usize,
 }
 
 /// What a demonstration gave.
@@ -62,7 +72,8 @@ pub struct DemoResult {
     pub summary: EpisodeSummary,
     /// Labelled steps.
     pub labels: usize,
-    /// Labelled steps whose expert call fell back (no fresh tube, so no augmentation there).
+    /// Labelled steps whose expert call fell back (no fresh tube, so no augmentation there),
+    /// and counterfactual labels left out because their expert call fell back.
     pub fallback_labels: usize,
 }
 
@@ -79,6 +90,27 @@ struct Labeler {
     labels: usize,
     fallback_labels: usize,
     vehicle: Vehicle,
+    relabel: Option<Relabeler>,
+}
+
+/// The expert asked at a labelled state under other parameter vectors.
+struct Relabeler {
+    per_label: usize,
+    /// Its own expert, reset before each call: a label is the solve at (x, reference, e′)
+    /// alone, as a fresh expert makes it.
+    expert: Expert,
+    ranges: ParamRanges,
+    rng: ChaCha8Rng,
+}
+
+impl Relabeler {
+    /// An e′ from the ranges, each entry uniform.
+    fn draw(&mut self) -> EnvParams {
+        let r = self.ranges.as_array();
+        EnvParams::from_array(std::array::from_fn(|i| {
+            uniform(&mut self.rng, r[i][0], r[i][1])
+        }))
+    }
 }
 
 impl Controller for Labeler {
@@ -120,6 +152,23 @@ impl Controller for Labeler {
                         }
                     }
                     None => self.fallback_labels += 1,
+                }
+            }
+            if let Some(r) = &mut self.relabel {
+                for _ in 0..r.per_label {
+                    let e2 = r.draw();
+                    r.expert.reset();
+                    let o = Observation {
+                        privileged: Some(&e2),
+                        ..*obs
+                    };
+                    let a = r.expert.act(&o);
+                    if r.expert.core().fresh_tube().is_none() {
+                        self.fallback_labels += 1;
+                        continue;
+                    }
+                    self.data.push_context(obs.reference, &e2);
+                    self.data.push_sample(obs.state, &self.vehicle.clip(a));
                 }
             }
         }
@@ -165,6 +214,12 @@ pub fn collect_demo(
         labels: 0,
         fallback_labels: 0,
         vehicle: vehicle.clone(),
+        relabel: (demo.n_relabel > 0).then(|| Relabeler {
+            per_label: demo.n_relabel,
+            expert: Expert::new(vehicle, setup.expert),
+            ranges: setup.scenario.base_ranges(vehicle),
+            rng: seeded_rng(demo.seed, 0x7265_6c62), // "relb"
+        }),
     };
     let config = EpisodeConfig {
         record: false,

@@ -147,6 +147,11 @@ pub struct Phase1Config {
     /// of the half-width of the state constraint set X (yaw: of π);
     /// [`observation_scale_floor`] gives the reason.
     pub obs_floor_fraction: f64,
+    /// Counterfactual labels per labelled step (our addition; 0, the default, is the paper's):
+    /// the expert's action at the visited state and reference for this many parameter vectors
+    /// e′ drawn from the training ranges ([`crate::collect`]). Methods with a latent only (SA
+    /// cannot tell e′ from e).
+    pub relabels_per_label: usize,
 }
 
 impl Default for Phase1Config {
@@ -164,6 +169,7 @@ impl Default for Phase1Config {
             pi_hidden: 256,
             mu_hidden: 128,
             obs_floor_fraction: 0.1,
+            relabels_per_label: 0,
         }
     }
 }
@@ -492,6 +498,11 @@ pub fn run_phase1(
             }
         };
     let seeds = eval_seeds(cfg.eval_episodes);
+    let n_relabel = if method.has_latent() {
+        cfg.relabels_per_label
+    } else {
+        0
+    };
     for it in first..=cfg.iterations {
         let t0 = Instant::now();
         let demos: Vec<Demo> = if it == 0 {
@@ -499,6 +510,7 @@ pub fn run_phase1(
                 seed: demo_seed(seed, 0, 0),
                 expert_flies: true,
                 n_augment: method.n_augment(0),
+                n_relabel,
             }]
         } else {
             (0..cfg.demos_per_iteration)
@@ -506,6 +518,7 @@ pub fn run_phase1(
                     seed: demo_seed(seed, it, d),
                     expert_flies: false,
                     n_augment: method.n_augment(it),
+                    n_relabel,
                 })
                 .collect()
         };

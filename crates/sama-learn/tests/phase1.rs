@@ -1,6 +1,6 @@
 //! Phase 1 at a small size: parallel collection equals serial, a run stopped mid-iteration
-//! and resumed ends with the same weights as one that was not, and the tube labels follow the
-//! expert's ancillary law.
+//! and resumed ends with the same weights as one that was not, the tube labels follow the
+//! expert's ancillary law, and the counterfactual labels are a fresh expert's under e′.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -39,6 +39,7 @@ fn parallel_collection_equals_serial() {
             seed: 10 + k,
             expert_flies: true,
             n_augment: 5,
+            n_relabel: 0,
         })
         .collect();
     let parallel = collect_demos(&setup, &demos, None, &|| {});
@@ -51,6 +52,81 @@ fn parallel_collection_equals_serial() {
             "a 10 s demonstration has 200 labels at 20 Hz"
         );
         assert_eq!(s.data.len(), s.labels * 6 - 5 * s.fallback_labels);
+    }
+}
+
+/// `n_relabel` > 0: each labelled step adds that many samples at its state and reference with
+/// e′ drawn from the training ranges (not the e that acted) and a fresh expert's action under
+/// e′; the flight and the other samples are those without them.
+#[test]
+fn counterfactual_labels_are_a_fresh_experts_action_under_another_e() {
+    let w = world();
+    let setup = w.setup();
+    let demo = Demo {
+        seed: 3,
+        expert_flies: true,
+        n_augment: 0,
+        n_relabel: 2,
+    };
+    let plain = collect_demo(
+        &setup,
+        &Demo {
+            n_relabel: 0,
+            ..demo
+        },
+        None,
+    );
+    let r = collect_demo(&setup, &demo, None);
+    assert_eq!(r.summary, plain.summary, "the relabels changed the flight");
+    assert_eq!(r.labels, 200);
+    assert_eq!(
+        r.fallback_labels, 0,
+        "no fallback expected on the nominal flight"
+    );
+    assert_eq!(r.data.len(), 3 * r.labels);
+    assert_eq!(r.data.contexts(), 3 * r.labels);
+    let ranges = w.vehicle.train_ranges().as_array();
+    let obs = |i: usize| {
+        let mut o = vec![0.0f32; sama_learn::features::N_OBS];
+        r.data
+            .observation(i, sama_learn::features::RefFrame::Heading, &mut o);
+        o
+    };
+    for k in [0, 57, 199] {
+        let i = 3 * k;
+        assert_eq!(r.data.action(i), plain.data.action(k));
+        assert_eq!(r.data.environment(i), plain.data.environment(k));
+        for j in [i + 1, i + 2] {
+            assert_eq!(obs(j), obs(i), "label {k}: another state or reference");
+            let (e, e2) = (r.data.environment(i), r.data.environment(j));
+            assert_ne!(e, e2);
+            for (v, [lo, hi]) in e2.iter().zip(ranges) {
+                assert!(
+                    *v >= lo as f32 && *v <= hi as f32,
+                    "{v} outside [{lo}, {hi}]"
+                );
+            }
+            assert_ne!(r.data.action(j), r.data.action(i));
+        }
+    }
+    // the first label: the vehicle at rest at the trajectory's start, t = 0
+    let x = RigidBodyState::at_rest(w.trajectory.sample(0.0).position_world).to_state();
+    let window = w.trajectory.window(0.0);
+    for j in [1, 2] {
+        let e2 = sama_sim::EnvParams::from_array(std::array::from_fn(|i| {
+            r.data.environment(j)[i] as f64
+        }));
+        let mut expert = Expert::new(&w.vehicle, &w.expert);
+        let a = w.vehicle.clip(expert.act(&Observation {
+            t: 0.0,
+            state: &x,
+            reference: &window,
+            privileged: Some(&e2),
+        }));
+        for (u, v) in r.data.action(j).iter().zip(a.as_slice()) {
+            // e′ read back through f32
+            assert!((*u as f64 - v).abs() < 1e-3, "{u} against {v}");
+        }
     }
 }
 
