@@ -21,8 +21,8 @@ use sama_control::{Expert, RtmpcConfig};
 use sama_sim::process::{seeded_rng, uniform};
 use sama_sim::{
     run_episode, Access, Controller, ControllerStats, EnvParams, Environment, EpisodeConfig,
-    EpisodeEnd, EpisodeSummary, Observation, ParamRanges, RotorThrusts, Scenario, State,
-    Trajectory, Vehicle,
+    EpisodeEnd, EpisodeSummary, Observation, RotorThrusts, Scenario, State, Trajectory, Vehicle,
+    N_PARAMS,
 };
 
 use crate::data::Dataset;
@@ -99,14 +99,15 @@ struct Relabeler {
     /// Its own expert, reset before each call: a label is the solve at (x, reference, e′)
     /// alone, as a fresh expert makes it.
     expert: Expert,
-    ranges: ParamRanges,
+    /// [low, high] of each entry of e.
+    ranges: [[f64; 2]; N_PARAMS],
     rng: ChaCha8Rng,
 }
 
 impl Relabeler {
     /// An e′ from the ranges, each entry uniform.
     fn draw(&mut self) -> EnvParams {
-        let r = self.ranges.as_array();
+        let r = &self.ranges;
         EnvParams::from_array(std::array::from_fn(|i| {
             uniform(&mut self.rng, r[i][0], r[i][1])
         }))
@@ -217,7 +218,7 @@ pub fn collect_demo(
         relabel: (demo.n_relabel > 0).then(|| Relabeler {
             per_label: demo.n_relabel,
             expert: Expert::new(vehicle, setup.expert),
-            ranges: setup.scenario.base_ranges(vehicle),
+            ranges: setup.scenario.base_ranges(vehicle).as_array(),
             rng: seeded_rng(demo.seed, 0x7265_6c62), // "relb"
         }),
     };

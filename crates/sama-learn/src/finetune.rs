@@ -125,16 +125,14 @@ pub(crate) fn finetune_pi(
     for (i, z) in z1.chunks_exact_mut(n_lat).enumerate() {
         policy.encode(phase1.environment(i), z);
     }
-    // pi alone: the latent is an input
-    let mut alone = weights.clone();
-    alone.mu = None;
-    alone.phi = None;
+    let adam_err = |e: String| LearnError::File {
+        file: "phase-2 checkpoint".into(),
+        rule: format!("pi's optimizer state: {e}"),
+    };
+    let mut alone = weights.pi_alone();
     let mut trainer = match optimizer {
         None => Trainer::new(&alone, lr),
-        Some(bytes) => Trainer::resume(&alone, lr, bytes).map_err(|e| LearnError::File {
-            file: "phase-2 checkpoint".into(),
-            rule: format!("pi's optimizer state: {e}"),
-        })?,
+        Some(bytes) => Trainer::resume(&alone, lr, bytes).map_err(adam_err)?,
     };
     let n1 = phase1.len();
     let stage = format!("phase 2, iteration {iteration}: fine-tuning pi on ẑ");
@@ -169,9 +167,5 @@ pub(crate) fn finetune_pi(
     )?;
     trainer.write_into(&mut alone);
     weights.pi = alone.pi;
-    let adam = trainer.optimizer_bytes().map_err(|e| LearnError::File {
-        file: "phase-2 checkpoint".into(),
-        rule: format!("pi's optimizer state: {e}"),
-    })?;
-    Ok((last, adam))
+    Ok((last, trainer.optimizer_bytes().map_err(adam_err)?))
 }

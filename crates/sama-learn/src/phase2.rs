@@ -692,9 +692,6 @@ pub fn rollout_seed(seed: u64, iteration: usize, r: usize) -> u64 {
     rng.next_u64()
 }
 
-/// Minibatch of the fine-tuning of pi (Phase 1's default).
-const FINETUNE_BATCH: usize = 256;
-
 const PHI_INIT_STREAM: u64 = 0x7068_6930; // "phi0"
 const BATCH_STREAM: u64 = 0x7068_6962_0000_0000; // "phib"
 
@@ -750,7 +747,7 @@ pub fn run_phase2(
     };
     let carried = cfg.finetune_optimizer == FinetuneOptimizer::Carried;
     let (state, mut trainer, first) = match store.load_phase2()? {
-        Some(cp) => {
+        Some(mut cp) => {
             let phi = cp.weights.phi.clone().ok_or_else(|| LearnError::File {
                 file: "phase-2 checkpoint".into(),
                 rule: "the checkpoint's policy has no phi".into(),
@@ -776,8 +773,12 @@ pub fn run_phase2(
                         .into(),
                 });
             }
-            let mut trainer = PhiTrainer::new(&phi, cfg.learning_rate, Some(cp.optimizer.clone()))
-                .map_err(file_err)?;
+            let mut trainer = PhiTrainer::new(
+                &phi,
+                cfg.learning_rate,
+                Some(std::mem::take(&mut cp.optimizer)),
+            )
+            .map_err(file_err)?;
             if let Some(m) = &cp.metric {
                 if m.len() != n_latent * n_latent || m.iter().any(|v| !v.is_finite()) {
                     return Err(LearnError::File {
@@ -888,7 +889,8 @@ pub fn run_phase2(
                     pi_optimizer.take(),
                     cfg.finetune_epochs,
                     cfg.finetune_learning_rate,
-                    FINETUNE_BATCH,
+                    // Phase 1's minibatch
+                    crate::phase1::Phase1Config::default().batch_size,
                     seed,
                     it,
                     progress,

@@ -669,11 +669,8 @@ mod tests {
         );
         cp.labels.z_hat = (0..8).map(|i| i as f32 - 3.5).collect();
         // and so does a carried Adam of the fine-tuning
-        let mut pi_alone = cp.weights.clone();
-        pi_alone.mu = None;
-        pi_alone.phi = None;
         cp.pi_optimizer = Some(
-            crate::net::Trainer::new(&pi_alone, 1e-3)
+            crate::net::Trainer::new(&cp.weights.pi_alone(), 1e-3)
                 .optimizer_bytes()
                 .unwrap(),
         );

@@ -371,6 +371,16 @@ impl PolicyWeights {
         }
     }
 
+    /// Pi alone, its latent an input: these weights without mu and phi (what the fine-tuning
+    /// of pi on ẑ trains).
+    pub fn pi_alone(&self) -> PolicyWeights {
+        PolicyWeights {
+            mu: None,
+            phi: None,
+            ..self.clone()
+        }
+    }
+
     /// Latent width (0 for SA).
     pub fn n_latent(&self) -> usize {
         self.mu.as_ref().map_or(0, Mlp::n_out)
