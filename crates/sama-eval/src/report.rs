@@ -26,6 +26,18 @@ pub const PAPER_TABLE3: [(&str, &str, f64, f64, f64, f64); 4] = [
     ("sama", "PyTorch", 0.772, 3.68e-2, 0.669, 1.58),
 ];
 
+/// The paper's Table II on heart + wind over its expert's APE: (sama, rtmpc-do, sa).
+pub fn paper_over_expert() -> [f64; 3] {
+    let ape = |name: &str| {
+        PAPER_TABLE2
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map_or(f64::NAN, |(_, heart, _)| *heart)
+    };
+    let e = ape("expert");
+    [ape("sama") / e, ape("rtmpc-do") / e, ape("sa") / e]
+}
+
 /// The paper's claims, checked on our numbers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checks {
@@ -33,6 +45,10 @@ pub struct Checks {
     pub table2_heart_order: bool,
     /// The four APEs of that ordering (expert, sama, rtmpc-do, sa) [m].
     pub table2_heart_ape_m: [f64; 4],
+    /// Heart + wind, each APE over the expert's (sama, rtmpc-do, sa): how close each
+    /// controller comes to the RTMPC that knows e, the scale on which the ordering is decided
+    /// (the paper's: [`paper_over_expert`]).
+    pub table2_heart_over_expert: [f64; 3],
     /// Fig. 3: dagger's final demonstrations and training-environment APE [m].
     pub dagger_final: (usize, f64),
     /// The fewest demonstrations after which sama-100-ft's APE is at most dagger's final one
@@ -81,6 +97,7 @@ pub fn checks(results: &Results, curves: &[CurvePoint]) -> Checks {
     Checks {
         table2_heart_order: e < s && s <= d && d < sa,
         table2_heart_ape_m: [e, s, d, sa],
+        table2_heart_over_expert: [s / e, d / e, sa / e],
         dagger_final,
         ft_demos_to_match,
         demo_ratio,
@@ -528,6 +545,14 @@ fn markdown(f: &ResultsFile, timing: &Timing, total_s: f64, figs: &[(&str, Strin
         k.table2_heart_ape_m[1],
         k.table2_heart_ape_m[2],
         k.table2_heart_ape_m[3]
+    );
+    let [ps, pd, psa] = paper_over_expert();
+    let [os, od, osa] = k.table2_heart_over_expert;
+    let _ = writeln!(
+        s,
+        "Over the expert's APE on heart + wind (the RTMPC that knows e): ours sama {os:.2}×, RTMPC+DO {od:.2}×, SA \
+         {osa:.2}×; the paper's sama {ps:.2}×, RTMPC+DO {pd:.2}×, SA {psa:.2}×. The ordering is decided by how close \
+         the student and the observer-based RTMPC each come to the expert.\n"
     );
 
     let _ = writeln!(s, "## Table III: time per action [ms]\n");

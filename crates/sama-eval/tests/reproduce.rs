@@ -104,6 +104,27 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
     }
     let results: serde_json::Value = serde_json::from_str(&first).unwrap();
     assert_eq!(results["table2"].as_array().unwrap().len(), 2);
+    // each APE over the expert's, as Table II's rows give them
+    let row_ape = |name: &str| {
+        results["table2"][0]["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["controller"] == name)
+            .unwrap()["ape_mean_m"]
+            .as_f64()
+            .unwrap()
+    };
+    for (k, name) in ["sama", "rtmpc-do", "sa"].iter().enumerate() {
+        let ratio = results["checks"]["table2_heart_over_expert"][k]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (ratio - row_ape(name) / row_ape("expert")).abs() < 1e-12,
+            "{name}"
+        );
+    }
+    assert!(report.contains("Over the expert's APE on heart + wind"));
     assert_eq!(results["table2"][0]["rows"].as_array().unwrap().len(), 5);
     // Fig. 3-4: every iteration of every curve run, judged in the test environment too
     let curves = results["curves"].as_array().unwrap();
