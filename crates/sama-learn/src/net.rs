@@ -383,6 +383,23 @@ pub struct PhiTrainer {
     lr: f64,
     /// M of the loss (ẑ − z)ᵀ M (ẑ − z) / latent; the MSE without one.
     metric: Option<Tensor<2>>,
+    /// Pi, frozen, for the action loss ([`ActionBatch`]).
+    pi: Option<PolicyNet>,
+}
+
+/// The expert's labels inside a minibatch's windows, for phi's action loss
+/// (`[phase2] action_loss_weight`): `weight` · mean ‖pi([o_n, ẑ_j]) − u*_n‖² over them, through
+/// the frozen pi of [`PhiTrainer::set_pi`].
+#[derive(Debug, Clone, Default)]
+pub struct ActionBatch {
+    /// Each label's window: its row in the minibatch's ẑ (chunk · windows + window).
+    pub windows: Vec<i64>,
+    /// Each label's normalized observation o_n, `[labels, 312]`.
+    pub obs: Vec<f32>,
+    /// Each label's normalized expert thrusts u*_n, `[labels, n_act]`.
+    pub act: Vec<f32>,
+    /// The action loss's weight.
+    pub weight: f64,
 }
 
 impl PhiTrainer {
@@ -395,7 +412,14 @@ impl PhiTrainer {
             device,
             lr,
             metric: None,
+            pi: None,
         })
+    }
+
+    /// Pi of `w`, frozen (not in the optimizer, no gradients of its own), for the action loss
+    /// from now on.
+    pub fn set_pi(&mut self, w: &PolicyWeights) {
+        self.pi = Some(PolicyNet::from_weights(&w.pi_alone(), &self.device).no_grad());
     }
 
     /// The loss (ẑ − z)ᵀ M (ẑ − z) / n from now on, M row-major `[n, n]` (n the latent size).
@@ -408,18 +432,42 @@ impl PhiTrainer {
 
     /// One Adam step on `n` chunks: `rows` `[n, len, d]` (see [`PhiNet::forward_chunks`]),
     /// `z` `[n · (len − 339), latent]` in the same order. Returns the batch loss: the MSE, or
-    /// with a metric M ([`PhiTrainer::set_metric`]) the mean of (ẑ − z)ᵀ M (ẑ − z) / latent.
-    pub fn step(&mut self, rows: Vec<f32>, n: usize, d: usize, z: Vec<f32>) -> f64 {
+    /// with a metric M ([`PhiTrainer::set_metric`]) the mean of (ẑ − z)ᵀ M (ẑ − z) / latent,
+    /// plus with `actions` (and a pi from [`PhiTrainer::set_pi`]) the weighted action loss.
+    pub fn step(
+        &mut self,
+        rows: Vec<f32>,
+        n: usize,
+        d: usize,
+        z: Vec<f32>,
+        actions: Option<ActionBatch>,
+    ) -> f64 {
         let len = rows.len() / (n * d);
         let b = len + 1 - PHI_SPAN;
         let nz = z.len() / (n * b);
         let x = Tensor::<3>::from_data(TensorData::new(rows, [n, len, d]), &self.device);
         let target = Tensor::<2>::from_data(TensorData::new(z, [n * b, nz]), &self.device);
-        let diff = self.net.forward_chunks(x) - target;
-        let loss = match &self.metric {
+        let z_hat = self.net.forward_chunks(x);
+        let diff = z_hat.clone() - target;
+        let mut loss = match &self.metric {
             None => diff.powi_scalar(2).mean(),
             Some(m) => (diff.clone().matmul(m.clone()) * diff).mean(),
         };
+        if let (Some(a), Some(pi)) = (actions, &self.pi) {
+            let k = a.windows.len();
+            if k > 0 {
+                let idx = Tensor::<1, burn::tensor::Int>::from_data(
+                    TensorData::new(a.windows, [k]),
+                    &self.device,
+                );
+                let n_obs = a.obs.len() / k;
+                let n_act = a.act.len() / k;
+                let o = Tensor::<2>::from_data(TensorData::new(a.obs, [k, n_obs]), &self.device);
+                let u = Tensor::<2>::from_data(TensorData::new(a.act, [k, n_act]), &self.device);
+                let pred = mlp_forward(&pi.pi, Tensor::cat(vec![o, z_hat.select(0, idx)], 1));
+                loss = loss + (pred - u).powi_scalar(2).mean().mul_scalar(a.weight);
+            }
+        }
         let value = loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
         let empty = PhiNet {

@@ -35,9 +35,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::collect::{label_every, CollectSetup, EvalSummary};
 use crate::data::Dataset;
-use crate::features::{environment, N_ENV};
+use crate::features::{environment, N_ENV, N_OBS};
 use crate::finetune::{finetune_pi, Labels};
-use crate::net::{PhiTrainer, PHI_SPAN};
+use crate::net::{ActionBatch, PhiTrainer, PHI_SPAN};
 use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
 use crate::policy::{latent_r2, state_f32, SamaController};
 use crate::weights::{PhiInput, PhiWeights, PolicyWeights};
@@ -88,6 +88,12 @@ pub struct Phase2Config {
     /// or goes on with the previous iteration's state (`carried`, checkpointed; measured in
     /// session 20 to change nothing, docs/adaptation.md).
     pub finetune_optimizer: FinetuneOptimizer,
+    /// Weight λ of phi's action loss (our addition; the default 0 is off, the paper's loss):
+    /// in the fine-tuning iterations phi's loss adds λ · mean ‖pi([o_n, ẑ]) − u*_n‖² over the
+    /// expert's labels that fall inside each minibatch's chunks, through the current pi,
+    /// frozen (`u*_n`, `o_n` normalized as pi reads them), so ẑ also answers for what pi does
+    /// with it. Needs `finetune_iterations` > 0 (the labels). Session 21, docs/adaptation.md.
+    pub action_loss_weight: f64,
 }
 
 /// Adam's state across the fine-tuning iterations ([`Phase2Config::finetune_optimizer`]).
@@ -133,6 +139,7 @@ impl Default for Phase2Config {
             finetune_epochs: 10,
             finetune_learning_rate: 3e-4,
             finetune_optimizer: FinetuneOptimizer::PerIteration,
+            action_loss_weight: 0.0,
         }
     }
 }
@@ -170,7 +177,35 @@ impl Phase2Config {
                 self.finetune_learning_rate,
             )?;
         }
+        if !(self.action_loss_weight >= 0.0 && self.action_loss_weight.is_finite()) {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase2.action_loss_weight",
+                format!(
+                    "must be finite and at least 0, got {}",
+                    self.action_loss_weight
+                ),
+            ));
+        }
+        if self.action_loss_weight > 0.0 && self.finetune_iterations == 0 {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase2.action_loss_weight",
+                "the action loss reads the fine-tuning's expert labels: set \
+                 phase2.finetune_iterations above 0, or the weight to 0"
+                    .to_string(),
+            ));
+        }
         check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
+    }
+
+    /// The first iteration that fine-tunes pi (and so labels its rollouts), if any.
+    fn first_finetune_iteration(&self) -> Option<usize> {
+        (self.finetune_iterations > 0 && self.iterations > 1).then(|| {
+            self.iterations
+                .saturating_sub(self.finetune_iterations)
+                .max(1)
+        })
     }
 
     /// The learning rate of `iteration`.
@@ -849,8 +884,7 @@ pub fn run_phase2(
             rseeds.len() as u64,
         );
         let sensitivity = it == 0 && cfg.loss == Phase2Loss::PiSensitivity;
-        let finetune =
-            cfg.finetune_iterations > 0 && it > 0 && it + cfg.finetune_iterations >= cfg.iterations;
+        let finetune = cfg.first_finetune_iteration().is_some_and(|f| it >= f);
         let record = Record {
             fly_true_z: it == 0,
             sensitivity,
@@ -878,7 +912,21 @@ pub fn run_phase2(
         }
         let t1 = Instant::now();
         trainer.set_learning_rate(cfg.learning_rate_at(it));
-        let loss = train_updates(&mut trainer, &data, cfg, seed, it, progress)?;
+        let actions = if cfg.action_loss_weight > 0.0 && finetune {
+            trainer.set_pi(&weights);
+            Some(ActionLabels::new(&weights, &labels, &data, cfg)?)
+        } else {
+            None
+        };
+        let loss = train_updates(
+            &mut trainer,
+            &data,
+            cfg,
+            seed,
+            it,
+            actions.as_ref(),
+            progress,
+        )?;
         weights.phi = Some(trainer.weights());
         let pi_loss = match phase1_data {
             Some(d) if finetune => {
@@ -953,15 +1001,86 @@ pub fn run_phase2(
     })
 }
 
+/// The fine-tuning's expert labels by rollout and step, for phi's action loss
+/// ([`Phase2Config::action_loss_weight`]).
+struct ActionLabels<'a> {
+    weights: &'a PolicyWeights,
+    labels: &'a Labels,
+    /// Per rollout of the data, the index of its first label (None: not labelled).
+    first: Vec<Option<usize>>,
+    every: usize,
+}
+
+impl<'a> ActionLabels<'a> {
+    /// The rollouts of the fine-tuning iterations are labelled at steps 0, `every`, 2 ·
+    /// `every`, … in the order they were recorded: the map follows from the rollouts' lengths
+    /// (and so needs nothing more in a checkpoint); a count that does not add up is an error.
+    fn new(
+        weights: &'a PolicyWeights,
+        labels: &'a Labels,
+        data: &Rollouts,
+        cfg: &Phase2Config,
+    ) -> Result<Self, LearnError> {
+        let every = label_every();
+        let from = cfg
+            .first_finetune_iteration()
+            .map_or(data.count(), |f| f * cfg.rollouts_per_iteration);
+        let mut first = vec![None; data.count()];
+        let mut next = 0;
+        for (r, f) in first.iter_mut().enumerate().skip(from) {
+            *f = Some(next);
+            next += data.lens[r].div_ceil(every);
+        }
+        if next != labels.data.len() {
+            return Err(LearnError::File {
+                file: "phase-2 checkpoint".into(),
+                rule: format!(
+                    "the fine-tuning's labels ({}) are not those of its rollouts ({next}): \
+                     train Phase 2 afresh",
+                    labels.data.len()
+                ),
+            });
+        }
+        Ok(ActionLabels {
+            weights,
+            labels,
+            first,
+            every,
+        })
+    }
+
+    /// Appends to `batch` the labels of rollout `r`'s windows `t0..t0 + b`, chunk `c` of the
+    /// minibatch (its windows newest first, as [`Rollouts::chunk`] lays them out).
+    fn add_chunk(&self, r: usize, t0: usize, b: usize, c: usize, batch: &mut ActionBatch) {
+        let Some(start) = self.first[r] else { return };
+        let n_act = self.weights.n_act();
+        for t in (t0.div_ceil(self.every) * self.every..t0 + b).step_by(self.every) {
+            let i = start + t / self.every;
+            batch.windows.push((c * b + (t0 + b - 1 - t)) as i64);
+            let (o0, a0) = (batch.obs.len(), batch.act.len());
+            batch.obs.resize(o0 + N_OBS, 0.0);
+            batch.act.resize(a0 + n_act, 0.0);
+            crate::phase1::normalized_sample(
+                self.weights,
+                &self.labels.data,
+                i,
+                &mut batch.obs[o0..],
+                &mut batch.act[a0..],
+            );
+        }
+    }
+}
+
 /// `updates_per_iteration` Adam steps on minibatches drawn by (seed, iteration, step): each
-/// chunk is a rollout drawn in proportion to the chunks it holds and a uniform start. Returns
-/// the mean batch loss.
+/// chunk is a rollout drawn in proportion to the chunks it holds and a uniform start; with
+/// `actions`, the action loss over the labels inside the chunks. Returns the mean batch loss.
 fn train_updates(
     trainer: &mut PhiTrainer,
     data: &Rollouts,
     cfg: &Phase2Config,
     seed: u64,
     iteration: usize,
+    actions: Option<&ActionLabels>,
     progress: &dyn Progress,
 ) -> Result<f64, LearnError> {
     let b = cfg.windows_per_chunk;
@@ -988,13 +1107,20 @@ fn train_updates(
         );
         let mut rows = Vec::with_capacity(cfg.chunks_per_batch * (b + PHI_SPAN - 1) * d);
         let mut z = Vec::with_capacity(cfg.chunks_per_batch * b * N_LATENT);
-        for _ in 0..cfg.chunks_per_batch {
+        let mut batch = actions.map(|_| ActionBatch {
+            weight: cfg.action_loss_weight,
+            ..ActionBatch::default()
+        });
+        for c in 0..cfg.chunks_per_batch {
             let k = rng.next_u64() % total;
             let r = cum.partition_point(|c| *c <= k);
             let t0 = (k - if r == 0 { 0 } else { cum[r - 1] }) as usize;
             data.chunk(r, t0, b, &mut rows, &mut z);
+            if let (Some(a), Some(batch)) = (actions, batch.as_mut()) {
+                a.add_chunk(r, t0, b, c, batch);
+            }
         }
-        sum += trainer.step(rows, cfg.chunks_per_batch, d, z);
+        sum += trainer.step(rows, cfg.chunks_per_batch, d, z, batch);
         progress.advance(1);
         if progress.should_stop() {
             progress.finish();
@@ -1003,4 +1129,69 @@ fn train_updates(
     }
     progress.finish();
     Ok(sum / cfg.updates_per_iteration as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::RefFrame;
+    use crate::weights::Architecture;
+
+    /// Two iterations of one rollout each, the second a fine-tuning one: its labels at steps 0,
+    /// 25, 50 (37 … 60 steps), each label's state holding its step in p_x.
+    fn labelled(len: [usize; 2]) -> (Rollouts, Labels, Phase2Config) {
+        let cfg = Phase2Config {
+            iterations: 2,
+            rollouts_per_iteration: 1,
+            finetune_iterations: 1,
+            action_loss_weight: 1.0,
+            ..Phase2Config::default()
+        };
+        let mut data = Rollouts::new(18);
+        for n in len {
+            data.push(&[0.0; 18], &vec![0.0; 18 * n], &vec![0.0; N_LATENT * n]);
+        }
+        let mut labels = Labels::new(6);
+        let window = sama_sim::Trajectory::resolve("heart").unwrap().window(1.0);
+        let e = sama_sim::EnvParams::from_array([1.5; 13]);
+        for t in (0..len[1]).step_by(label_every()) {
+            labels.data.push_context(&window, &e);
+            let x = sama_sim::State::from_fn(|i, _| if i == 0 { t as f64 } else { 0.0 });
+            labels
+                .data
+                .push_sample(&x, &sama_sim::RotorThrusts::zeros(6));
+        }
+        (data, labels, cfg)
+    }
+
+    #[test]
+    fn the_action_loss_reads_the_label_of_each_labelled_window() {
+        let arch = Architecture {
+            n_act: 6,
+            n_latent: 8,
+            pi_hidden: 16,
+            mu_hidden: 8,
+        };
+        let mut rng = sama_sim::process::seeded_rng(0, 0);
+        let w = PolicyWeights::init(&arch, RefFrame::Absolute, "sama-100-ft", &mut rng);
+        let (data, labels, cfg) = labelled([40, 60]);
+        let a = ActionLabels::new(&w, &labels, &data, &cfg).unwrap();
+        // rollout 0 is not labelled; rollout 1's windows 20…59 as chunk 1 of 40 windows
+        let mut batch = ActionBatch::default();
+        a.add_chunk(0, 0, 40, 0, &mut batch);
+        assert!(batch.windows.is_empty());
+        a.add_chunk(1, 20, 40, 1, &mut batch);
+        // steps 25 and 50; a chunk lays its windows out newest first (step t0 + b − 1 first)
+        assert_eq!(batch.windows, [40 + (59 - 25), 40 + (59 - 50)]);
+        let p_x = |k: usize| batch.obs[k * N_OBS] * w.obs_norm.std[0] + w.obs_norm.mean[0];
+        assert_eq!((p_x(0), p_x(1)), (25.0, 50.0));
+        assert_eq!(batch.act.len(), 2 * 6);
+        // labels that are not the rollouts' are refused
+        let (data, labels, cfg) = labelled([40, 60]);
+        let short = Rollouts {
+            lens: vec![40, 30],
+            ..data.clone()
+        };
+        assert!(ActionLabels::new(&w, &labels, &short, &cfg).is_err());
+    }
 }

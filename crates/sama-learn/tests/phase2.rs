@@ -297,7 +297,7 @@ fn metric_loss_is_the_mse_weighted_by_m() {
         if let Some(m) = m {
             t.set_metric(&m, 8);
         }
-        t.step(rows.clone(), n, d, z.clone())
+        t.step(rows.clone(), n, d, z.clone(), None)
     };
     let eye = |s: f32| (0..64).map(|i| if i % 9 == 0 { s } else { 0.0 }).collect();
     let mse = loss(None);
@@ -456,4 +456,66 @@ fn a_carried_finetuning_adam_is_checkpointed_and_resumes_to_the_same_weights() {
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed weights differ"
     );
+}
+
+/// `action_loss_weight`: phi's loss also through the frozen pi on the fine-tuning's labels.
+/// Iteration 0 (no labels yet) is the run's without it, the first fine-tuning iteration's
+/// loss and the final phi are not, and a run stopped in a fine-tuning iteration resumes to
+/// the same weights; the weight needs the fine-tuning.
+#[test]
+fn the_action_loss_changes_phi_in_the_finetuning_iterations_and_resumes_to_the_same_weights() {
+    let w = world();
+    let setup = w.setup();
+    let (base, data) = base_and_data(&w);
+    let without = Phase2Config {
+        finetune_iterations: 2,
+        finetune_epochs: 2,
+        windows_per_chunk: 64,
+        ..small()
+    };
+    let cfg = Phase2Config {
+        action_loss_weight: 10.0,
+        ..without.clone()
+    };
+    let run = |cfg: &Phase2Config, store: &mut MemoryStore, progress: &dyn Progress| {
+        run_phase2(
+            &setup,
+            cfg,
+            &base,
+            Some(&data),
+            5,
+            &w.scenario,
+            store,
+            progress,
+        )
+    };
+    let plain = run(&without, &mut MemoryStore::default(), &Quiet).unwrap();
+    let straight = run(&cfg, &mut MemoryStore::default(), &Quiet).unwrap();
+    assert_eq!(straight.metrics[0].loss, plain.metrics[0].loss);
+    assert_ne!(straight.metrics[1].loss, plain.metrics[1].loss);
+    assert_ne!(straight.weights.phi, plain.weights.phi);
+
+    let mut store = MemoryStore::default();
+    let err = run(&cfg, &mut store, &stop_in(2)).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    let resumed = run(&cfg, &mut store, &Quiet).unwrap();
+    assert!(
+        resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
+        "resumed weights differ"
+    );
+
+    let no_labels = Phase2Config {
+        finetune_iterations: 0,
+        ..cfg.clone()
+    };
+    let err = no_labels.validate("c.toml").unwrap_err().to_string();
+    assert!(
+        err.contains("phase2.action_loss_weight") && err.contains("finetune_iterations"),
+        "{err}"
+    );
+    let negative = Phase2Config {
+        action_loss_weight: -1.0,
+        ..cfg
+    };
+    assert!(negative.validate("c.toml").is_err());
 }
