@@ -388,8 +388,8 @@ pub struct PhiTrainer {
 }
 
 /// The expert's labels inside a minibatch's windows, for phi's action loss
-/// (`[phase2] action_loss_weight`): `weight` · mean ‖pi([o_n, ẑ_j]) − u*_n‖² over them, through
-/// the frozen pi of [`PhiTrainer::set_pi`].
+/// (`[phase2] action_loss_weight`): `weight` times the mean over them and their rotors of
+/// (pi([o_n, ẑ_j]) − u*_n)², through the frozen pi of [`PhiTrainer::set_pi`].
 #[derive(Debug, Clone, Default)]
 pub struct ActionBatch {
     /// Each label's window: its row in the minibatch's ẑ (chunk · windows + window).
@@ -453,6 +453,10 @@ impl PhiTrainer {
             None => diff.powi_scalar(2).mean(),
             Some(m) => (diff.clone().matmul(m.clone()) * diff).mean(),
         };
+        debug_assert!(
+            actions.is_none() || self.pi.is_some(),
+            "an action loss needs a pi: PhiTrainer::set_pi"
+        );
         if let (Some(a), Some(pi)) = (actions, &self.pi) {
             let k = a.windows.len();
             if k > 0 {

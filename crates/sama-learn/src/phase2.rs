@@ -89,10 +89,12 @@ pub struct Phase2Config {
     /// session 20 to change nothing, docs/adaptation.md).
     pub finetune_optimizer: FinetuneOptimizer,
     /// Weight λ of phi's action loss (our addition; the default 0 is off, the paper's loss):
-    /// in the fine-tuning iterations phi's loss adds λ · mean ‖pi([o_n, ẑ]) − u*_n‖² over the
-    /// expert's labels that fall inside each minibatch's chunks, through the current pi,
-    /// frozen (`u*_n`, `o_n` normalized as pi reads them), so ẑ also answers for what pi does
-    /// with it. Needs `finetune_iterations` > 0 (the labels). Session 21, docs/adaptation.md.
+    /// in the fine-tuning iterations phi's loss adds λ times the mean over the expert's labels
+    /// that fall inside the minibatch's chunks, and over their rotors, of (pi([o_n, ẑ]) −
+    /// u*_n)² (the per-entry mean of pi's own loss; a minibatch without labels adds nothing),
+    /// through the current pi, frozen (`u*_n`, `o_n` normalized as pi reads them), so ẑ also
+    /// answers for what pi does with it. Needs fine-tuning iterations (the labels). Session
+    /// 21, docs/adaptation.md.
     pub action_loss_weight: f64,
 }
 
@@ -187,12 +189,13 @@ impl Phase2Config {
                 ),
             ));
         }
-        if self.action_loss_weight > 0.0 && self.finetune_iterations == 0 {
+        if self.action_loss_weight > 0.0 && self.first_finetune_iteration().is_none() {
             return Err(sama_sim::ConfigError::invalid(
                 file,
                 "phase2.action_loss_weight",
                 "the action loss reads the fine-tuning's expert labels: set \
-                 phase2.finetune_iterations above 0, or the weight to 0"
+                 phase2.finetune_iterations above 0 and phase2.iterations above 1 (iteration 0 \
+                 never fine-tunes), or the weight to 0"
                     .to_string(),
             ));
         }
@@ -1036,7 +1039,8 @@ impl<'a> ActionLabels<'a> {
                 file: "phase-2 checkpoint".into(),
                 rule: format!(
                     "the fine-tuning's labels ({}) are not those of its rollouts ({next}): \
-                     train Phase 2 afresh",
+                     were phase2.iterations, rollouts_per_iteration or finetune_iterations \
+                     changed since the checkpoint? Train Phase 2 afresh",
                     labels.data.len()
                 ),
             });

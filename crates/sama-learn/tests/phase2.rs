@@ -148,6 +148,18 @@ fn phase2(
     run_phase2(setup, cfg, base, None, 5, scenario, store, progress)
 }
 
+/// Phase 2 of `cfg` (seed 5) on `base` with Phase 1's dataset `data` (for the fine-tuning).
+fn phase2_with_data(
+    setup: &sama_learn::CollectSetup,
+    cfg: &Phase2Config,
+    (base, data): (&PolicyWeights, &sama_learn::data::Dataset),
+    scenario: &sama_sim::Scenario,
+    store: &mut MemoryStore,
+    progress: &dyn Progress,
+) -> Result<sama_learn::phase2::Phase2Outcome, sama_learn::LearnError> {
+    run_phase2(setup, cfg, base, Some(data), 5, scenario, store, progress)
+}
+
 /// Phase 2 of `cfg` (seed 5) on `base`, uninterrupted.
 fn uninterrupted(
     w: &World,
@@ -339,16 +351,7 @@ fn finetuning_pi_on_z_hat_changes_pi_only_and_resumes_to_the_same_weights() {
         ..small()
     };
     let run = |store: &mut MemoryStore, progress: &dyn Progress| {
-        run_phase2(
-            &setup,
-            &cfg,
-            &base,
-            Some(&data),
-            5,
-            &w.scenario,
-            store,
-            progress,
-        )
+        phase2_with_data(&setup, &cfg, (&base, &data), &w.scenario, store, progress)
     };
     let straight = run(&mut MemoryStore::default(), &Quiet).unwrap();
     assert_ne!(straight.weights.pi, base.pi, "pi was not fine-tuned");
@@ -422,16 +425,7 @@ fn a_carried_finetuning_adam_is_checkpointed_and_resumes_to_the_same_weights() {
         ..per_iteration.clone()
     };
     let run = |cfg: &Phase2Config, store: &mut MemoryStore, progress: &dyn Progress| {
-        run_phase2(
-            &setup,
-            cfg,
-            &base,
-            Some(&data),
-            5,
-            &w.scenario,
-            store,
-            progress,
-        )
+        phase2_with_data(&setup, cfg, (&base, &data), &w.scenario, store, progress)
     };
     let straight = run(&carried, &mut MemoryStore::default(), &Quiet).unwrap();
     let fresh = run(&per_iteration, &mut MemoryStore::default(), &Quiet).unwrap();
@@ -478,16 +472,7 @@ fn the_action_loss_changes_phi_in_the_finetuning_iterations_and_resumes_to_the_s
         ..without.clone()
     };
     let run = |cfg: &Phase2Config, store: &mut MemoryStore, progress: &dyn Progress| {
-        run_phase2(
-            &setup,
-            cfg,
-            &base,
-            Some(&data),
-            5,
-            &w.scenario,
-            store,
-            progress,
-        )
+        phase2_with_data(&setup, cfg, (&base, &data), &w.scenario, store, progress)
     };
     let plain = run(&without, &mut MemoryStore::default(), &Quiet).unwrap();
     let straight = run(&cfg, &mut MemoryStore::default(), &Quiet).unwrap();
@@ -513,9 +498,21 @@ fn the_action_loss_changes_phi_in_the_finetuning_iterations_and_resumes_to_the_s
         err.contains("phase2.action_loss_weight") && err.contains("finetune_iterations"),
         "{err}"
     );
-    let negative = Phase2Config {
-        action_loss_weight: -1.0,
-        ..cfg
+    let one_iteration = Phase2Config {
+        iterations: 1,
+        ..cfg.clone()
     };
-    assert!(negative.validate("c.toml").is_err());
+    let err = one_iteration.validate("c.toml").unwrap_err().to_string();
+    assert!(err.contains("phase2.iterations above 1"), "{err}");
+    for bad in [-1.0, f64::NAN, f64::INFINITY] {
+        let c = Phase2Config {
+            action_loss_weight: bad,
+            ..cfg.clone()
+        };
+        let err = c.validate("c.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("c.toml") && err.contains("finite and at least 0"),
+            "{err}"
+        );
+    }
 }

@@ -5,7 +5,7 @@
  * not answer the thrusts, so phi reads the difference as a force acting on it and ẑ moves:
  * on a vehicle in flight the loop is the same, with the measured state.
  *
- *   cargo build --release -p sama-policy-c
+ *   cargo build --release -p sama-policy-c --features std    (without it: the onboard kernels)
  *   cc -std=c11 -O2 -I crates/sama-policy-c/include crates/sama-policy-c/examples/hover.c \
  *      target/release/libsama_policy_c.a -lm -lpthread -ldl -o target/hover
  *   target/hover runs/sama-100-ft-heart-seed0/weights.safetensors
@@ -17,6 +17,14 @@
 
 static sama_policy_t policy;
 static sama_history_t hist;
+
+/* Every call returns a status; firmware would hold or land on one that is not SAMA_OK. */
+static int check(int32_t status, const char *call) {
+  if (status != SAMA_OK) {
+    fprintf(stderr, "%s: status %d\n", call, (int)status);
+  }
+  return status == SAMA_OK;
+}
 
 int main(int argc, char **argv) {
   if (argc != 2) {
@@ -57,19 +65,23 @@ int main(int argc, char **argv) {
     window[12 * k + 2] = 1.0f; /* every reference point at the same place */
   }
   float o[SAMA_N_OBS], z[16] = {0}, thrusts[16];
+  int ok = 1;
   if (has_phi) {
-    sama_phi_reset(&policy, &hist, x);
+    ok = check(sama_phi_reset(&policy, &hist, x), "sama_phi_reset");
   } else if (n_latent > 0) {
     /* a Phase-1 policy: z = mu(e) with e the nominal hexacopter's (Table I midpoints) */
     float e[SAMA_N_ENV] = {1.3f, 8.2e-3f, 8.2e-3f, 1.25e-2f, 0.1f, 1e-4f, 0.165f, 0, 0, 0, 0, 0, 0};
-    sama_policy_encode(&policy, e, z, 16);
+    ok = check(sama_policy_encode(&policy, e, z, 16), "sama_policy_encode");
   }
-  for (int t = 0; t < 500; t++) {
+  for (int t = 0; ok && t < 500; t++) {
     if (has_phi) {
-      sama_phi_estimate(&policy, &hist, z, 16);
+      ok = check(sama_phi_estimate(&policy, &hist, z, 16), "sama_phi_estimate");
     }
-    sama_policy_observation(&policy, x, window, o);
-    sama_policy_act(&policy, o, z, 16, thrusts, 16);
+    ok = ok && check(sama_policy_observation(&policy, x, window, o), "sama_policy_observation");
+    ok = ok && check(sama_policy_act(&policy, o, z, 16, thrusts, 16), "sama_policy_act");
+    if (!ok) {
+      break;
+    }
     if (t % 50 == 0) {
       printf("t = %.2f s  z:", t * 0.002);
       for (int i = 0; i < n_latent; i++) printf(" %+.3f", z[i]);
@@ -78,10 +90,11 @@ int main(int argc, char **argv) {
       printf("\n");
     }
     if (has_phi) {
-      sama_phi_push(&policy, &hist, x, thrusts, 16); /* as applied (no saturation here) */
+      /* as applied (no saturation here) */
+      ok = check(sama_phi_push(&policy, &hist, x, thrusts, 16), "sama_phi_push");
     }
   }
   sama_policy_release(&policy);
   free(bytes);
-  return 0;
+  return ok ? 0 : 1;
 }

@@ -5,30 +5,41 @@
  * libsama_policy_c.a, built with
  *
  *   cargo build --release -p sama-policy-c --target thumbv7em-none-eabihf   (a Cortex-M4F)
- *   cargo build --release -p sama-policy-c                                 (this host, e.g. SITL;
- *                                                   link with -lm -lpthread -ldl on Linux)
+ *   cargo build --release -p sama-policy-c --features std                  (this host, e.g. SITL:
+ *                 the AVX kernels; link with -lm -lpthread -ldl on Linux. Without the feature:
+ *                 the onboard kernels, slower)
  *
- * f32 throughout, no allocation, no global state: the caller owns a sama_policy_t (1 KB) and,
+ * f32 throughout, no global state, no allocation (a host build with --features std allocates
+ * once, in init: sama_policy_release frees it): the caller owns a sama_policy_t (1 KB) and,
  * for `sama` after Phase 2, a sama_history_t (46 KB; a static). The weights are the bytes of
- * a run's weights.safetensors, read in place (a const array in flash, e.g. from `xxd -i`).
+ * a run's weights.safetensors, read in place (a const array in flash, e.g. from `xxd -i`):
+ * they must stay valid and unchanged while the policy is used.
  * Every function returns SAMA_OK (0) or a negative SAMA_ERR_* status; none can crash on its
- * arguments beyond the pointers' contracts (each pointer NULL or valid for the stated length).
+ * arguments beyond these contracts:
+ *   - each pointer is NULL or valid for the stated length (a length in floats, not bytes);
+ *   - the arrays of one call do not overlap (e.g. not x inside o);
+ *   - the storage starts zeroed (a static, or `sama_policy_t p = {0};`): the library marks an
+ *     initialized one with a tag, and an uninitialized one must not hold it by chance;
+ *   - an initialized sama_policy_t or sama_history_t is not copied or moved (use it where it
+ *     was initialized); init again only after sama_policy_release.
  *
  * One control step of `sama` (500 Hz in training; docs/policy.md):
  *
  *   static sama_policy_t policy;  static sama_history_t hist;
+ *   float z_hat[8], thrusts[6];   // n_latent, n_act of the file (sama_policy_n_latent, _n_act)
  *   char msg[160];
  *   if (sama_policy_init(&policy, weights, weights_len, msg, sizeof msg) != SAMA_OK) { fail(msg); }
  *   sama_phi_reset(&policy, &hist, x0);                         // at the start of a flight
  *   loop:
  *     sama_phi_estimate(&policy, &hist, z_hat, 8);              // ẑ_t from the pairs t−400 … t−1
  *     sama_policy_observation(&policy, x, window, o);           // o = [x, x_ref]
- *     sama_policy_act(&policy, o, z_hat, 8, thrusts, 6);        // rotor thrusts [N]
+ *     if (sama_policy_act(&policy, o, z_hat, 8, thrusts, 6) != SAMA_OK) { hold_or_land(); }
  *     ... saturate, send to the motors ...
  *     sama_phi_push(&policy, &hist, x, applied, 6);             // (x_t, a_t) as applied
  *
  * An SA policy (no latent): sama_policy_act(&policy, o, NULL, 0, thrusts, 6). A Phase-1 policy
- * with e known: sama_policy_encode(&policy, e, z, 8), then act with z.
+ * with e known: sama_policy_encode(&policy, e, z, 8), then act with z. After init succeeded,
+ * only the arguments (NULL, lengths, storage) can make a call fail.
  */
 #ifndef SAMA_POLICY_H
 #define SAMA_POLICY_H

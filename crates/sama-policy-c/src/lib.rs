@@ -5,11 +5,13 @@
 //! `include/sama_policy.h`. The same arithmetic as the Rust API (f32, no allocation, the
 //! weights read in place from the bytes of `weights.safetensors`), so the same bits.
 //!
-//! The caller owns all memory: a [`SamaPolicy`] (a few hundred bytes) and, for `sama` after
-//! Phase 2, a [`SamaHistory`] (about 44 KB; put it in a `static`), both opaque, 8-byte aligned.
-//! Every function checks its pointers, the storage's alignment, that the storage was
-//! initialized ([`sama_policy_init`], [`sama_phi_reset`]) and the lengths of its variable
-//! arrays, and returns a status: [`SAMA_OK`] or a negative `SAMA_ERR_*` code; none panics.
+//! The caller owns all memory: a [`SamaPolicy`] (1 KB) and, for `sama` after Phase 2, a
+//! [`SamaHistory`] (about 44 KB; put it in a `static`), both opaque, 8-byte aligned. Every
+//! function checks its pointers, the storage's alignment, that the storage was initialized
+//! ([`sama_policy_init`], [`sama_phi_reset`]: a tag in the storage, so the storage must start
+//! zeroed, as a `static` or `= {0}` does, and must not be copied once initialized) and the
+//! lengths of its variable arrays, and returns a status: [`SAMA_OK`] or a negative `SAMA_ERR_*`
+//! code; none panics. The arrays of one call must not overlap.
 //!
 //! On a target without an OS the crate is `no_std` and (feature `panic-handler`, on by
 //! default) brings the `#[panic_handler]` a Rust static library needs; on a host (a software-
@@ -97,7 +99,9 @@ const _: () = assert!(align_of::<PolicySlot>() <= align_of::<SamaPolicy>());
 const _: () = assert!(size_of::<HistorySlot>() <= SAMA_HISTORY_STORAGE);
 const _: () = assert!(align_of::<HistorySlot>() <= align_of::<SamaHistory>());
 
-/// The history [`sama_phi_reset`] copies in before filling it (no 44 KB value on the stack).
+/// The history [`sama_phi_reset`] copies in before filling it (no 44 KB value on the stack;
+/// all zero bytes, so the thumbv7em release build makes the copy a memset and keeps no such
+/// constant: no symbol of it in `llvm-nm` of the library, session 22).
 static EMPTY_HISTORY: History = History::new();
 
 /// The storage at `p` if it is non-NULL and aligned (the tag not read).
@@ -213,16 +217,23 @@ fn status(r: Result<(), i32>) -> i32 {
     }
 }
 
-/// Writes as much of the text as fits into a NUL-terminated C buffer, whole characters only.
+/// Writes as much of the text as fits into a NUL-terminated C buffer, whole characters only:
+/// the first piece that does not fit whole ends it (a cut message keeps its start, no middle
+/// left out).
 struct Message<'a> {
     buf: &'a mut [u8],
     len: usize,
+    full: bool,
 }
 
 impl core::fmt::Write for Message<'_> {
     fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        if self.full {
+            return Ok(());
+        }
         let room = self.buf.len().saturating_sub(1 + self.len);
         let mut n = room.min(s.len());
+        self.full = n < s.len();
         while !s.is_char_boundary(n) {
             n -= 1;
         }
@@ -261,7 +272,11 @@ pub unsafe extern "C" fn sama_policy_init(
         // SAFETY: the caller's contract on `msg`.
         let buf = unsafe { core::slice::from_raw_parts_mut(msg as *mut u8, msg_len) };
         buf[0] = 0;
-        Some(Message { buf, len: 0 })
+        Some(Message {
+            buf,
+            len: 0,
+            full: false,
+        })
     };
     let slot = match storage::<PolicySlot, _>(p) {
         Ok(s) => s as *mut PolicySlot,
@@ -397,10 +412,10 @@ pub unsafe extern "C" fn sama_policy_encode(
     status(unsafe {
         (|| {
             let pol = policy(p)?;
-            let e = floats(e, N_ENV)?;
             check_len(z_len, pol.n_latent())?;
+            let e = floats(e, N_ENV)?;
             if pol.n_latent() > 0 {
-                pol.encode(e, floats_mut(z, z_len)?);
+                pol.encode(e, floats_mut(z, pol.n_latent())?);
             }
             Ok(())
         })()
@@ -428,15 +443,15 @@ pub unsafe extern "C" fn sama_policy_act(
     status(unsafe {
         (|| {
             let pol = policy(p)?;
-            let o = floats(o, N_OBS)?;
             check_len(z_len, pol.n_latent())?;
             check_len(thrusts_len, pol.n_act())?;
+            let o = floats(o, N_OBS)?;
             let z: &[f32] = if pol.n_latent() > 0 {
-                floats(z, z_len)?
+                floats(z, pol.n_latent())?
             } else {
                 &[]
             };
-            pol.act(o, z, floats_mut(thrusts, thrusts_len)?);
+            pol.act(o, z, floats_mut(thrusts, pol.n_act())?);
             Ok(())
         })()
     })
@@ -488,7 +503,7 @@ pub unsafe extern "C" fn sama_phi_estimate(
             let pol = policy_with_phi(p)?;
             let hist = history(h)?;
             check_len(z_len, pol.n_latent())?;
-            pol.phi_estimate(hist, floats_mut(z_hat, z_len)?);
+            pol.phi_estimate(hist, floats_mut(z_hat, pol.n_latent())?);
             Ok(())
         })()
     })
@@ -513,13 +528,45 @@ pub unsafe extern "C" fn sama_phi_push(
     status(unsafe {
         (|| {
             let pol = policy_with_phi(p)?;
+            check_len(a_len, pol.n_act())?;
             let hist = history_mut(h)?;
             let x = floats(x, N_STATE)?;
-            check_len(a_len, pol.n_act())?;
-            pol.phi_push(hist, x, floats(a, a_len)?);
+            pol.phi_push(hist, x, floats(a, pol.n_act())?);
             Ok(())
         })()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Message;
+    use core::fmt::Write;
+
+    /// A message cut at a character ends there: no later piece that would fit is appended.
+    #[test]
+    fn a_cut_message_keeps_its_start_and_nothing_after_the_cut() {
+        let mut buf = [0xffu8; 5];
+        let mut m = Message {
+            buf: &mut buf,
+            len: 0,
+            full: false,
+        };
+        // room for 4 bytes: "ab", then 2 of the 6 of "→→", which hold no whole character
+        for piece in ["ab", "→→", ")"] {
+            m.write_str(piece).unwrap();
+        }
+        assert_eq!(&buf[..3], b"ab\0");
+        let mut buf = [0xffu8; 6];
+        let mut m = Message {
+            buf: &mut buf,
+            len: 0,
+            full: false,
+        };
+        for piece in ["ab", "c"] {
+            m.write_str(piece).unwrap();
+        }
+        assert_eq!(&buf[..4], b"abc\0");
+    }
 }
 
 /// The panic handler a `no_std` static library needs. Nothing in this crate panics on its

@@ -211,13 +211,19 @@ fn every_status_comes_from_the_arguments_that_should_give_it() {
             .to_str()
             .unwrap();
         assert!(text.contains("header"), "{text}");
-        // the failed init left it unusable
-        assert_eq!(sama_policy_n_act(&*p), SAMA_ERR_UNINIT);
-        // a message buffer too short is cut at a character, NUL-terminated
+        // a failed init over an initialized policy leaves it unusable (what the host build
+        // allocated for the first is leaked, as the header says of an init without release)
+        let mut q = init(&bytes);
+        assert_eq!(sama_policy_n_act(&*q), N_ACT as i32);
+        let s = sama_policy_init(&mut *q, bytes.as_ptr(), 100, null as _, 0);
+        assert_eq!(s, SAMA_ERR_FILE);
+        assert_eq!(sama_policy_n_act(&*q), SAMA_ERR_UNINIT);
+        // a message buffer too short is cut, NUL-terminated
         let mut short = [0xffu8; 8];
-        sama_policy_init(&mut *p, bytes.as_ptr(), 100, short.as_mut_ptr() as _, 8);
+        let s = sama_policy_init(&mut *p, bytes.as_ptr(), 100, short.as_mut_ptr() as _, 8);
+        assert_eq!(s, SAMA_ERR_FILE);
         assert_eq!(short[7], 0);
-        assert!(std::str::from_utf8(&short[..7]).is_ok());
+        assert_eq!(&short[..7], &text.as_bytes()[..7]);
 
         // NULL, misaligned, uninitialized
         assert_eq!(
@@ -266,9 +272,14 @@ fn every_status_comes_from_the_arguments_that_should_give_it() {
             sama_policy_act(&*p, o.as_ptr(), z.as_ptr(), 8, a.as_mut_ptr(), N_ACT),
             SAMA_OK
         );
+        let e = [1.0f32; N_ENV];
         assert_eq!(
-            sama_policy_encode(&*p, x.as_ptr(), z.as_mut_ptr(), 4),
+            sama_policy_encode(&*p, e.as_ptr(), z.as_mut_ptr(), 4),
             SAMA_ERR_LEN
+        );
+        assert_eq!(
+            sama_policy_encode(&*p, e.as_ptr(), z.as_mut_ptr(), 8),
+            SAMA_OK
         );
 
         // the history: not reset, then reset
