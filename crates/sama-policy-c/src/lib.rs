@@ -196,12 +196,35 @@ unsafe fn floats_mut<'a>(p: *mut f32, n: usize) -> Result<&'a mut [f32], i32> {
     Ok(unsafe { core::slice::from_raw_parts_mut(p, n) })
 }
 
-/// A variable-length array of `len` entries where the policy needs `need`.
-fn check_len(len: usize, need: usize) -> Result<(), i32> {
+/// The first `need` floats of a variable-length array of `len` at `p` (the policy's n_latent or
+/// n_act): [`SAMA_ERR_LEN`] if `len` < `need`; none (and `p` may be NULL) if `need` is 0 (the
+/// latent of an SA policy); the slice never reaches past what the policy reads.
+///
+/// # Safety
+/// `p` is NULL or points to `len` readable floats.
+unsafe fn var_floats<'a>(p: *const f32, len: usize, need: usize) -> Result<&'a [f32], i32> {
     if len < need {
         Err(SAMA_ERR_LEN)
+    } else if need == 0 {
+        Ok(&[])
     } else {
-        Ok(())
+        // SAFETY: the caller's contract, `need` ≤ `len`.
+        unsafe { floats(p, need) }
+    }
+}
+
+/// As [`var_floats`], writable.
+///
+/// # Safety
+/// `p` is NULL or points to `len` writable floats, not aliased.
+unsafe fn var_floats_mut<'a>(p: *mut f32, len: usize, need: usize) -> Result<&'a mut [f32], i32> {
+    if len < need {
+        Err(SAMA_ERR_LEN)
+    } else if need == 0 {
+        Ok(&mut [])
+    } else {
+        // SAFETY: the caller's contract, `need` ≤ `len`.
+        unsafe { floats_mut(p, need) }
     }
 }
 
@@ -412,11 +435,8 @@ pub unsafe extern "C" fn sama_policy_encode(
     status(unsafe {
         (|| {
             let pol = policy(p)?;
-            check_len(z_len, pol.n_latent())?;
-            let e = floats(e, N_ENV)?;
-            if pol.n_latent() > 0 {
-                pol.encode(e, floats_mut(z, pol.n_latent())?);
-            }
+            let z = var_floats_mut(z, z_len, pol.n_latent())?;
+            pol.encode(floats(e, N_ENV)?, z);
             Ok(())
         })()
     })
@@ -443,15 +463,9 @@ pub unsafe extern "C" fn sama_policy_act(
     status(unsafe {
         (|| {
             let pol = policy(p)?;
-            check_len(z_len, pol.n_latent())?;
-            check_len(thrusts_len, pol.n_act())?;
-            let o = floats(o, N_OBS)?;
-            let z: &[f32] = if pol.n_latent() > 0 {
-                floats(z, pol.n_latent())?
-            } else {
-                &[]
-            };
-            pol.act(o, z, floats_mut(thrusts, pol.n_act())?);
+            let z = var_floats(z, z_len, pol.n_latent())?;
+            let thrusts = var_floats_mut(thrusts, thrusts_len, pol.n_act())?;
+            pol.act(floats(o, N_OBS)?, z, thrusts);
             Ok(())
         })()
     })
@@ -502,8 +516,7 @@ pub unsafe extern "C" fn sama_phi_estimate(
         (|| {
             let pol = policy_with_phi(p)?;
             let hist = history(h)?;
-            check_len(z_len, pol.n_latent())?;
-            pol.phi_estimate(hist, floats_mut(z_hat, pol.n_latent())?);
+            pol.phi_estimate(hist, var_floats_mut(z_hat, z_len, pol.n_latent())?);
             Ok(())
         })()
     })
@@ -528,10 +541,9 @@ pub unsafe extern "C" fn sama_phi_push(
     status(unsafe {
         (|| {
             let pol = policy_with_phi(p)?;
-            check_len(a_len, pol.n_act())?;
+            let a = var_floats(a, a_len, pol.n_act())?;
             let hist = history_mut(h)?;
-            let x = floats(x, N_STATE)?;
-            pol.phi_push(hist, x, floats(a, pol.n_act())?);
+            pol.phi_push(hist, floats(x, N_STATE)?, a);
             Ok(())
         })()
     })
