@@ -106,6 +106,8 @@ impl Progress for Bars {
         let r2 = m
             .latent_r2
             .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}"))
+            + &m.action_loss
+                .map_or(String::new(), |l| format!(", action loss {l:.5}"))
             + &m.pi_loss.map_or(String::new(), |l| {
                 format!(", pi fine-tuned on ẑ: loss {l:.5}")
             });

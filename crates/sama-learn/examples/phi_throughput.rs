@@ -30,7 +30,7 @@ fn main() {
         let t0 = Instant::now();
         let mut loss = 0.0;
         for _ in 0..steps {
-            loss = t.step(rows.clone(), chunks, d, z.clone(), None);
+            loss = t.step(rows.clone(), chunks, d, z.clone(), None).z;
         }
         let dt = t0.elapsed().as_secs_f64();
         println!(

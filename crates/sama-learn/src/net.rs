@@ -402,6 +402,15 @@ pub struct ActionBatch {
     pub weight: f64,
 }
 
+/// The two parts of one minibatch's loss in [`PhiTrainer::step`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhiStepLoss {
+    /// ℓ_z: phi's regression loss on z.
+    pub z: f64,
+    /// ℓ_a: the action loss, unweighted, where the minibatch had labels.
+    pub action: Option<f64>,
+}
+
 impl PhiTrainer {
     /// A trainer starting from `w`; Adam's state from `optimizer` bytes if given.
     pub fn new(w: &PhiWeights, lr: f64, optimizer: Option<Vec<u8>>) -> Result<Self, String> {
@@ -431,9 +440,10 @@ impl PhiTrainer {
     }
 
     /// One Adam step on `n` chunks: `rows` `[n, len, d]` (see [`PhiNet::forward_chunks`]),
-    /// `z` `[n · (len − 339), latent]` in the same order. Returns the batch loss: the MSE, or
-    /// with a metric M ([`PhiTrainer::set_metric`]) the mean of (ẑ − z)ᵀ M (ẑ − z) / latent,
-    /// plus with `actions` (and a pi from [`PhiTrainer::set_pi`]) the weighted action loss.
+    /// `z` `[n · (len − 339), latent]` in the same order, on the loss ℓ_z (the MSE, or with a
+    /// metric M ([`PhiTrainer::set_metric`]) the mean of (ẑ − z)ᵀ M (ẑ − z) / latent) plus,
+    /// with `actions` (and a pi from [`PhiTrainer::set_pi`]), λ ℓ_a, the action loss weighted.
+    /// Returns the two parts, ℓ_z and ℓ_a (unweighted), at the weights before the step.
     pub fn step(
         &mut self,
         rows: Vec<f32>,
@@ -441,7 +451,7 @@ impl PhiTrainer {
         d: usize,
         z: Vec<f32>,
         actions: Option<ActionBatch>,
-    ) -> f64 {
+    ) -> PhiStepLoss {
         let len = rows.len() / (n * d);
         let b = len + 1 - PHI_SPAN;
         let nz = z.len() / (n * b);
@@ -452,6 +462,10 @@ impl PhiTrainer {
         let mut loss = match &self.metric {
             None => diff.powi_scalar(2).mean(),
             Some(m) => (diff.clone().matmul(m.clone()) * diff).mean(),
+        };
+        let mut value = PhiStepLoss {
+            z: loss.clone().into_scalar::<f32>() as f64,
+            action: None,
         };
         debug_assert!(
             actions.is_none() || self.pi.is_some(),
@@ -469,10 +483,11 @@ impl PhiTrainer {
                 let o = Tensor::<2>::from_data(TensorData::new(a.obs, [k, n_obs]), &self.device);
                 let u = Tensor::<2>::from_data(TensorData::new(a.act, [k, n_act]), &self.device);
                 let pred = mlp_forward(&pi.pi, Tensor::cat(vec![o, z_hat.select(0, idx)], 1));
-                loss = loss + (pred - u).powi_scalar(2).mean().mul_scalar(a.weight);
+                let l_a = (pred - u).powi_scalar(2).mean();
+                value.action = Some(l_a.clone().into_scalar::<f32>() as f64);
+                loss = loss + l_a.mul_scalar(a.weight);
             }
         }
-        let value = loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
         let empty = PhiNet {
             mlp: Vec::new(),

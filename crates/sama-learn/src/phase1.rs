@@ -304,6 +304,10 @@ pub struct IterationMetrics {
     /// Phase 2's fine-tuning of pi on ẑ: the last epoch's mean batch loss (its iterations only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pi_loss: Option<f64>,
+    /// Phase 2 with `[phase2] action_loss_weight` > 0: phi's action loss, unweighted, the mean
+    /// over its minibatches that held labels (`loss` is phi's z loss alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub action_loss: Option<f64>,
 }
 
 /// The state after a finished iteration: everything a resumed run needs.
@@ -585,6 +589,7 @@ pub fn run_phase1(
             test_ape_m: None,
             test_robustness: None,
             pi_loss: None,
+            action_loss: None,
         };
         progress.iteration(&m);
         metrics.push(m);

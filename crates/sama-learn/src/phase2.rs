@@ -37,7 +37,7 @@ use crate::collect::{label_every, CollectSetup, EvalSummary};
 use crate::data::Dataset;
 use crate::features::{environment, N_ENV, N_OBS};
 use crate::finetune::{finetune_pi, Labels};
-use crate::net::{ActionBatch, PhiTrainer, PHI_SPAN};
+use crate::net::{ActionBatch, PhiStepLoss, PhiTrainer, PHI_SPAN};
 use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
 use crate::policy::{latent_r2, state_f32, SamaController};
 use crate::weights::{PhiInput, PhiWeights, PolicyWeights};
@@ -840,6 +840,9 @@ pub fn run_phase2(
                     ),
                 });
             }
+            if cfg.action_loss_weight > 0.0 {
+                check_action_labels(&cp, cfg)?;
+            }
             let first = cp.iteration + 1;
             (cp, trainer, first)
         }
@@ -967,7 +970,7 @@ pub fn run_phase2(
             demos: data.count(),
             samples: data.steps(),
             wall_s: before + collect_s + train_s,
-            loss,
+            loss: loss.z,
             eval_ape_m: eval.eval.ape_mean_m,
             eval_robustness: eval.eval.robustness,
             collect_s,
@@ -977,6 +980,7 @@ pub fn run_phase2(
             test_ape_m: None,
             test_robustness: None,
             pi_loss,
+            action_loss: loss.action,
         };
         progress.iteration(&m);
         metrics.push(m);
@@ -1002,6 +1006,29 @@ pub fn run_phase2(
         weights,
         metrics,
     })
+}
+
+/// Refuses at load a checkpoint whose labels the action loss could not map with `cfg`: its
+/// map ([`ActionLabels::new`]) follows from `rollouts_per_iteration` rollouts per finished
+/// iteration and from the first fine-tuning iteration, so a resume with another
+/// `iterations`, `rollouts_per_iteration` or `finetune_iterations` would pair labels with
+/// the wrong windows.
+fn check_action_labels(cp: &Phase2Checkpoint, cfg: &Phase2Config) -> Result<(), LearnError> {
+    let want = (cp.iteration + 1) * cfg.rollouts_per_iteration;
+    if cp.data.count() != want {
+        return Err(LearnError::File {
+            file: "phase-2 checkpoint".into(),
+            rule: format!(
+                "phase2.rollouts_per_iteration: the checkpoint holds {} rollouts after {} \
+                 iterations, the config's {} per iteration make {want}, and the action loss \
+                 maps its labels by them (set it back, or train Phase 2 afresh)",
+                cp.data.count(),
+                cp.iteration + 1,
+                cfg.rollouts_per_iteration
+            ),
+        });
+    }
+    ActionLabels::new(&cp.weights, &cp.labels, &cp.data, cfg).map(|_| ())
 }
 
 /// The fine-tuning's expert labels by rollout and step, for phi's action loss
@@ -1077,7 +1104,8 @@ impl<'a> ActionLabels<'a> {
 
 /// `updates_per_iteration` Adam steps on minibatches drawn by (seed, iteration, step): each
 /// chunk is a rollout drawn in proportion to the chunks it holds and a uniform start; with
-/// `actions`, the action loss over the labels inside the chunks. Returns the mean batch loss.
+/// `actions`, the action loss over the labels inside the chunks. Returns the mean batch losses:
+/// ℓ_z over every step, ℓ_a over the steps whose chunks held labels (none if no step did).
 fn train_updates(
     trainer: &mut PhiTrainer,
     data: &Rollouts,
@@ -1086,7 +1114,7 @@ fn train_updates(
     iteration: usize,
     actions: Option<&ActionLabels>,
     progress: &dyn Progress,
-) -> Result<f64, LearnError> {
+) -> Result<PhiStepLoss, LearnError> {
     let b = cfg.windows_per_chunk;
     // chunk starts per rollout, cumulated
     let mut cum = Vec::with_capacity(data.count());
@@ -1096,7 +1124,10 @@ fn train_updates(
         cum.push(total);
     }
     if total == 0 {
-        return Ok(f64::NAN);
+        return Ok(PhiStepLoss {
+            z: f64::NAN,
+            action: None,
+        });
     }
     progress.stage(
         &format!("phase 2, iteration {iteration}: training phi"),
@@ -1104,6 +1135,7 @@ fn train_updates(
     );
     let d = data.row_len;
     let mut sum = 0.0;
+    let (mut sum_a, mut n_a) = (0.0, 0usize);
     for step in 0..cfg.updates_per_iteration {
         let mut rng = seeded_rng(
             seed,
@@ -1124,7 +1156,12 @@ fn train_updates(
                 a.add_chunk(r, t0, b, c, batch);
             }
         }
-        sum += trainer.step(rows, cfg.chunks_per_batch, d, z, batch);
+        let loss = trainer.step(rows, cfg.chunks_per_batch, d, z, batch);
+        sum += loss.z;
+        if let Some(l_a) = loss.action {
+            sum_a += l_a;
+            n_a += 1;
+        }
         progress.advance(1);
         if progress.should_stop() {
             progress.finish();
@@ -1132,7 +1169,10 @@ fn train_updates(
         }
     }
     progress.finish();
-    Ok(sum / cfg.updates_per_iteration as f64)
+    Ok(PhiStepLoss {
+        z: sum / cfg.updates_per_iteration as f64,
+        action: (n_a > 0).then(|| sum_a / n_a as f64),
+    })
 }
 
 #[cfg(test)]

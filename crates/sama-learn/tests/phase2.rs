@@ -128,6 +128,16 @@ impl Progress for StopMidway {
     }
 }
 
+/// Counts the stages a run starts.
+#[derive(Default)]
+struct Stages(AtomicUsize);
+
+impl Progress for Stages {
+    fn stage(&self, _name: &str, _total: u64) {
+        self.0.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 fn stop_in(iteration: usize) -> StopMidway {
     StopMidway {
         stop_iteration: iteration,
@@ -309,7 +319,7 @@ fn metric_loss_is_the_mse_weighted_by_m() {
         if let Some(m) = m {
             t.set_metric(&m, 8);
         }
-        t.step(rows.clone(), n, d, z.clone(), None)
+        t.step(rows.clone(), n, d, z.clone(), None).z
     };
     let eye = |s: f32| (0..64).map(|i| if i % 9 == 0 { s } else { 0.0 }).collect();
     let mse = loss(None);
@@ -480,14 +490,61 @@ fn the_action_loss_changes_phi_in_the_finetuning_iterations_and_resumes_to_the_s
     assert_ne!(straight.metrics[1].loss, plain.metrics[1].loss);
     assert_ne!(straight.weights.phi, plain.weights.phi);
 
+    // the loss is phi's z loss; the action loss beside it, in the fine-tuning iterations only
+    assert!(plain.metrics.iter().all(|m| m.action_loss.is_none()));
+    assert!(straight.metrics[0].action_loss.is_none());
+    assert!(
+        straight.metrics[1..]
+            .iter()
+            .all(|m| m.action_loss.is_some_and(|l| l.is_finite() && l > 0.0)),
+        "{:?}",
+        straight.metrics
+    );
+
     let mut store = MemoryStore::default();
     let err = run(&cfg, &mut store, &stop_in(2)).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    // a resume whose config would map the stored labels to other windows is refused at load,
+    // before any rollout
+    for (changed, field) in [
+        (
+            Phase2Config {
+                finetune_iterations: 1,
+                ..cfg.clone()
+            },
+            "finetune_iterations",
+        ),
+        (
+            Phase2Config {
+                iterations: 4,
+                ..cfg.clone()
+            },
+            "iterations",
+        ),
+        (
+            Phase2Config {
+                rollouts_per_iteration: 3,
+                ..cfg.clone()
+            },
+            "rollouts_per_iteration",
+        ),
+    ] {
+        let stages = Stages::default();
+        let err = run(&changed, &mut store.clone(), &stages)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(field), "{field}: {err}");
+        assert_eq!(stages.0.load(Ordering::SeqCst), 0, "{field}: {err}");
+    }
     let resumed = run(&cfg, &mut store, &Quiet).unwrap();
     assert!(
         resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
         "resumed weights differ"
     );
+    let losses = |m: &[IterationMetrics]| -> Vec<(f64, Option<f64>)> {
+        m.iter().map(|m| (m.loss, m.action_loss)).collect()
+    };
+    assert_eq!(losses(&resumed.metrics), losses(&straight.metrics));
 
     let no_labels = Phase2Config {
         finetune_iterations: 0,
