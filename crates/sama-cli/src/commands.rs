@@ -9,12 +9,13 @@ use serde::Serialize;
 use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
-use sama_eval::{ControllerEval, Prototype};
+use sama_eval::{ControllerEval, EvalError, Prototype};
 use sama_learn::policy::latent_r2;
+use sama_learn::RunDir;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
     run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, Scenario,
-    Trajectory, Vehicle, DT_S, N_LATENT, WINDOW_DT,
+    Trajectory, Vehicle, DT_S, N_LATENT,
 };
 
 use crate::output::{atomic_write, rows, rows_dyn};
@@ -25,21 +26,14 @@ pub struct SimulateArgs {
     /// Controller: lqr, expert, rtmpc-do, sama-true-z, sa, sama (the last three with --run).
     #[arg(long, default_value = "lqr")]
     controller: String,
-    /// Trajectory: heart, eight, or a CSV file t,px,py,pz[,vx,vy,vz].
-    #[arg(long, default_value = "heart")]
-    trajectory: String,
+    #[command(flatten)]
+    flown: FlownArgs,
     /// Scenario: nominal, train, test, wind, model-error, or a TOML file.
     #[arg(long, default_value = "nominal")]
     scenario: String,
-    /// Vehicle: hexacopter, quadrotor, or a TOML file.
-    #[arg(long, default_value = "hexacopter")]
-    vehicle: String,
     /// Run directory of a trained policy (learned controllers).
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Expert (RTMPC) settings as TOML (default: the built-in ones, configs/expert.toml).
-    #[arg(long)]
-    expert_config: Option<PathBuf>,
     /// Seed of the environment realization.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -76,11 +70,11 @@ struct SimulateSummary {
 
 /// `sama simulate`: one episode.
 pub fn simulate(args: &SimulateArgs) -> Result<()> {
-    let vehicle = Vehicle::resolve(&args.vehicle)?;
+    let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
     let scenario = Scenario::resolve(&args.scenario)?;
-    let trajectory = Trajectory::resolve(&args.trajectory)?;
-    let expert = load_expert_config(args.expert_config.as_deref())?;
-    let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())?;
+    let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())
+        .map_err(name_flag("--controller"))?;
+    notes.iter().for_each(|n| eprintln!("{n}"));
     if let Some(path) = &args.out {
         sama_sim::io::check_target(path).map_err(anyhow::Error::msg)?;
     }
@@ -173,6 +167,81 @@ pub fn load_expert_config(path: Option<&Path>) -> Result<RtmpcConfig> {
     })
 }
 
+/// A wrong controller name reported with the flag that gave it; other errors as they are.
+fn name_flag(flag: &'static str) -> impl Fn(EvalError) -> anyhow::Error {
+    move |e| match e {
+        e @ EvalError::UnknownController { .. } => anyhow::anyhow!("{flag}: {e}"),
+        e => e.into(),
+    }
+}
+
+/// What a command flies: the vehicle, trajectory and expert settings named by flags, else by
+/// the run's `config.toml` (what its policy was trained on), else the built-in defaults. A
+/// flag that differs from the run's is flown, with a note on stderr.
+#[derive(Args, Debug)]
+pub struct FlownArgs {
+    /// Trajectory: heart, eight, or a CSV file t,px,py,pz[,vx,vy,vz] [default: the run's with
+    /// --run, else heart].
+    #[arg(long)]
+    trajectory: Option<String>,
+    /// Vehicle: hexacopter, quadrotor, or a TOML file [default: the run's with --run, else
+    /// hexacopter].
+    #[arg(long)]
+    vehicle: Option<String>,
+    /// Expert (RTMPC) settings as TOML [default: the run's `[expert]` with --run, else the
+    /// built-in ones, configs/expert.toml].
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
+}
+
+impl FlownArgs {
+    /// The vehicle, trajectory and expert settings, and the notes to print once the
+    /// command's controllers are built.
+    fn resolve(
+        &self,
+        run: Option<&Path>,
+    ) -> Result<(Vehicle, Trajectory, RtmpcConfig, Vec<String>)> {
+        let trained = match run {
+            Some(dir) => Some(RunDir::open(dir)?.1),
+            None => None,
+        };
+        let notes = std::cell::RefCell::new(Vec::new());
+        let pick = |flag: Option<&str>, field: &str, of_run: Option<&str>, default: &str| {
+            if let (Some(flag), Some(of_run), Some(dir)) = (flag, of_run, run) {
+                if flag != of_run {
+                    notes.borrow_mut().push(format!(
+                        "note: {} was trained with {field} `{of_run}`; flying `{flag}` (--{field})",
+                        dir.display()
+                    ));
+                }
+            }
+            flag.or(of_run).unwrap_or(default).to_string()
+        };
+        let vehicle = pick(
+            self.vehicle.as_deref(),
+            "vehicle",
+            trained.as_ref().map(|c| c.vehicle.as_str()),
+            "hexacopter",
+        );
+        let trajectory = pick(
+            self.trajectory.as_deref(),
+            "trajectory",
+            trained.as_ref().map(|c| c.trajectory.as_str()),
+            "heart",
+        );
+        let expert = match (self.expert_config.as_deref(), trained) {
+            (None, Some(c)) => c.expert,
+            (path, _) => load_expert_config(path)?,
+        };
+        Ok((
+            Vehicle::resolve(&vehicle)?,
+            Trajectory::resolve(&trajectory)?,
+            expert,
+            notes.into_inner(),
+        ))
+    }
+}
+
 /// Arguments of `sama inspect`.
 #[derive(Args, Debug)]
 pub struct InspectArgs {
@@ -206,12 +275,14 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
     let design = RtmpcDesign::new(&vehicle, &e, &expert)?;
     let input = InputBox::new(&vehicle, &e, &design.kz, &expert);
     let weights = LqrWeights::default();
-    let plan = LqrDesign::hover(&e, &weights, WINDOW_DT)?;
+    // the hover model and LQR at the expert's planning step (the paper's 0.04 s by default)
+    let dt_plan = expert.dt_plan_s;
+    let plan = LqrDesign::hover(&e, &weights, dt_plan)?;
     let control = LqrDesign::hover(&e, &weights, DT_S)?;
     let doc = json!({
         "vehicle": vehicle.name(),
         "params": e,
-        "dt_plan": WINDOW_DT,
+        "dt_plan": dt_plan,
         "dt_control": DT_S,
         "A": rows(&plan.model.A),
         "B": rows(&plan.model.B),
@@ -241,15 +312,26 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&doc)?);
     } else {
+        let hover = vehicle.hover_thrusts(&e);
+        let (lo, hi) = hover
+            .as_slice()
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), f| {
+                (a.min(*f), b.max(*f))
+            });
+        let each = if hi - lo <= 1e-9 * hi.abs() {
+            format!("{lo:.3} N each")
+        } else {
+            format!("{lo:.3}–{hi:.3} N (rotor by rotor in --json)")
+        };
         eprintln!(
-            "{}: {} rotors, hover thrust {:.3} N each (limits {:?} N)",
+            "{}: {} rotors, hover thrust {each} (limits {:?} N)",
             vehicle.name(),
             vehicle.rotor_count(),
-            vehicle.hover_thrusts(&e).as_slice()[0],
             vehicle.thrust_limits()
         );
         eprintln!(
-            "LQR gain K at dt_plan = {WINDOW_DT} s (u = K x):\n{:.4}",
+            "LQR gain K at dt_plan = {dt_plan} s (u = K x):\n{:.4}",
             plan.K
         );
         eprintln!("use --json for every matrix");
@@ -289,21 +371,14 @@ pub struct BenchArgs {
     /// Comma-separated controllers to time.
     #[arg(long, default_value = "lqr,expert,rtmpc-do")]
     controllers: String,
-    /// Trajectory flown while timing.
-    #[arg(long, default_value = "heart")]
-    trajectory: String,
+    #[command(flatten)]
+    flown: FlownArgs,
     /// Scenario flown while timing (paper Table III: heart + wind).
     #[arg(long, default_value = "wind")]
     scenario: String,
-    /// Vehicle: hexacopter, quadrotor, or a TOML file.
-    #[arg(long, default_value = "hexacopter")]
-    vehicle: String,
     /// Run directory of a trained policy (learned controllers).
     #[arg(long)]
     run: Option<PathBuf>,
-    /// Expert (RTMPC) settings as TOML.
-    #[arg(long)]
-    expert_config: Option<PathBuf>,
     /// Seed of the environment realization.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -315,20 +390,27 @@ pub struct BenchArgs {
 /// `sama bench`: time per action of each controller over one 10 s episode at 500 Hz, one
 /// thread (paper Table III).
 pub fn bench(args: &BenchArgs) -> Result<()> {
-    let vehicle = Vehicle::resolve(&args.vehicle)?;
+    let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
     let scenario = Scenario::resolve(&args.scenario)?;
-    let trajectory = Trajectory::resolve(&args.trajectory)?;
-    let expert = load_expert_config(args.expert_config.as_deref())?;
     let setup = sama_learn::CollectSetup {
         vehicle: &vehicle,
         expert: &expert,
         scenario: &scenario,
         trajectory: &trajectory,
     };
+    let names = controller_list(&args.controllers)?;
+    // every controller is built (files read, names checked) before any is timed
+    let protos = names
+        .iter()
+        .map(|name| {
+            Prototype::new(name, &vehicle, &expert, args.run.as_deref())
+                .map_err(name_flag("--controllers"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    notes.iter().for_each(|n| eprintln!("{n}"));
     let mut rows_out = Vec::new();
-    for name in &controller_list(&args.controllers)? {
-        let proto = Prototype::new(name, &vehicle, &expert, args.run.as_deref())?;
-        let t = sama_eval::time_actions(name, &proto, &setup, args.seed);
+    for (name, proto) in names.iter().zip(&protos) {
+        let t = sama_eval::time_actions(name, proto, &setup, args.seed);
         eprintln!(
             "{name:>10}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
             t.median_ms, t.mean_ms, t.sd_ms, t.min_ms, t.p99_ms, t.max_ms, t.actions
@@ -355,9 +437,8 @@ pub struct EvalArgs {
     /// Run directory of an SA policy (`sama train --method sa`), for controller `sa`.
     #[arg(long)]
     sa_run: Option<PathBuf>,
-    /// Trajectory: heart, eight, or a CSV file.
-    #[arg(long, default_value = "heart")]
-    trajectory: String,
+    #[command(flatten)]
+    flown: FlownArgs,
     /// Scenario name or TOML file.
     #[arg(long, default_value = "wind")]
     scenario: String,
@@ -368,12 +449,6 @@ pub struct EvalArgs {
     /// Episodes per controller: the realizations of seeds 0…N−1 (as `simulate --seed k`).
     #[arg(long, default_value_t = 30, value_parser = episodes_parser())]
     episodes: usize,
-    /// Vehicle: hexacopter, quadrotor, or a TOML file.
-    #[arg(long, default_value = "hexacopter")]
-    vehicle: String,
-    /// Expert (RTMPC) settings as TOML.
-    #[arg(long)]
-    expert_config: Option<PathBuf>,
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -382,10 +457,10 @@ pub struct EvalArgs {
 /// `sama eval`: APE and robustness of each controller over the same seeded episodes (in
 /// parallel), and for `sama` the R² of ẑ against z = mu(e).
 pub fn eval(args: &EvalArgs) -> Result<()> {
-    let vehicle = Vehicle::resolve(&args.vehicle)?;
+    let (vehicle, trajectory, expert, notes) = args
+        .flown
+        .resolve(args.run.as_deref().or(args.sa_run.as_deref()))?;
     let scenario = Scenario::resolve(&args.scenario)?;
-    let trajectory = Trajectory::resolve(&args.trajectory)?;
-    let expert = load_expert_config(args.expert_config.as_deref())?;
     let names: Vec<String> = match &args.controllers {
         Some(list) => controller_list(list)?,
         None => {
@@ -409,9 +484,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             } else {
                 args.run.as_deref()
             };
-            Ok(Prototype::new(name, &vehicle, &expert, run)?)
+            Prototype::new(name, &vehicle, &expert, run).map_err(name_flag("--controllers"))
         })
         .collect::<Result<Vec<_>>>()?;
+    notes.iter().for_each(|n| eprintln!("{n}"));
     let setup = sama_learn::CollectSetup {
         vehicle: &vehicle,
         expert: &expert,

@@ -113,7 +113,7 @@ impl ReproduceProgress for Lines {
 /// Arguments of `sama reproduce`.
 #[derive(Args, Debug)]
 pub struct ReproduceArgs {
-    /// Everything at a reduced size (about 10 min on 2 cores).
+    /// Everything at a reduced size (5–8 min on 2 cores; `--plan` estimates each step).
     #[arg(long)]
     quick: bool,
     /// Directory of the reproduction (default runs/reproduce, or runs/reproduce-quick); a

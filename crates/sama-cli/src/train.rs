@@ -11,6 +11,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use sama_eval::train::TrainWorld;
 use sama_learn::phase1::{evaluate_student, final_eval_seeds, IterationMetrics, Method, Progress};
 use sama_learn::phase2::evaluate_sama;
 use sama_learn::{RunDir, TrainConfig};
@@ -162,7 +163,7 @@ fn default_out(c: &TrainConfig) -> PathBuf {
 
 /// `sama train`.
 pub fn train(args: &TrainArgs) -> Result<()> {
-    let (mut run, config) = match &args.resume {
+    let (mut run, config, world) = match &args.resume {
         Some(dir) => {
             let (run, config) = RunDir::open(dir)?;
             if args.phase == 1 && run.has_phase2() {
@@ -171,6 +172,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                     run.root().display()
                 );
             }
+            let file = run.root().join("config.toml").display().to_string();
+            let world = TrainWorld::resolve(&config, |_| file.clone())?;
             run.ensure_checkpoint_dir()?;
             if !run.has_phase1() && !run.has_phase2() {
                 eprintln!(
@@ -178,15 +181,20 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                     run.root().display()
                 );
             }
-            (run, config)
+            (run, config, world)
         }
         None => {
             let config = resolve_config(args)?;
+            // the names and files first: a bad one leaves no run directory behind
+            let world = TrainWorld::resolve(&config, |field| match (field, &args.config) {
+                ("trajectory", _) if args.trajectory.is_some() => "--trajectory".to_string(),
+                (_, Some(file)) => file.display().to_string(),
+                (_, None) => "the built-in defaults".to_string(),
+            })?;
             let out = args.out.clone().unwrap_or_else(|| default_out(&config));
-            (RunDir::create(&out, &config)?, config)
+            (RunDir::create(&out, &config)?, config, world)
         }
     };
-    let world = sama_eval::train::TrainWorld::new(&config)?;
     let setup = world.setup(&config);
     let (scenario, trajectory) = (&world.scenario, &world.trajectory);
     let p1 = &config.phase1;
@@ -204,9 +212,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let adaptive = p1.method.has_latent();
     let phase2 = args.phase >= 2 && adaptive && p2.iterations > 0;
     if phase2 {
-        let frozen = match p2.finetune_iterations {
-            0 => "pi and mu frozen".to_string(),
-            k => format!("mu frozen, pi fine-tuned on ẑ in the last {k}"),
+        let frozen = match p2.first_finetune_iteration() {
+            None => "pi and mu frozen".to_string(),
+            Some(f) => format!(
+                "mu frozen, pi fine-tuned on ẑ in the last {} (iterations {f}…{})",
+                p2.iterations - f,
+                p2.iterations - 1
+            ),
         };
         eprintln!(
             "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, {frozen}",

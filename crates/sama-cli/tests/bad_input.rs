@@ -105,6 +105,10 @@ fn unknown_controller_name() {
         &["simulate", "--controller", "pid"],
         &["unknown controller `pid`", "--controller", "lqr"],
     );
+    expect_error(
+        &["eval", "--controllers", "expert,pid", "--episodes", "1"],
+        &["--controllers: unknown controller `pid`", "lqr"],
+    );
 }
 
 #[test]
@@ -320,4 +324,39 @@ fn a_vehicle_that_cannot_hover_an_arm_angle_and_a_planning_step_out_of_range() {
         ],
         &["expert.toml", "field `dt_plan_s`", "got 0.001"],
     );
+}
+
+/// A name that is neither built in nor a file, in a training config: the error names the
+/// config file and the field, and no run directory is left behind (a retry with the same
+/// --out would be refused as "a run exists here already").
+#[test]
+fn a_bad_name_in_a_training_config_names_the_file_and_leaves_no_run() {
+    let root = scratch("bad_train_name");
+    for (field, value, needle) in [
+        ("trajectory", "hart", "unknown trajectory `hart`"),
+        ("scenario", "trian", "unknown scenario `trian`"),
+        ("vehicle", "octo", "unknown vehicle `octo`"),
+    ] {
+        let config = root.join(format!("{field}.toml"));
+        std::fs::write(&config, format!("{field} = \"{value}\"\n")).unwrap();
+        let out = root.join(format!("run-{field}"));
+        let file = config.to_str().unwrap();
+        expect_error(
+            &["train", "--config", file, "--out", out.to_str().unwrap()],
+            &[file, &format!("field `{field}`"), needle],
+        );
+        assert!(!out.exists(), "{field}: {} was created", out.display());
+    }
+    let out = root.join("run-flag");
+    expect_error(
+        &[
+            "train",
+            "--trajectory",
+            "hart",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &["--trajectory", "unknown trajectory `hart`"],
+    );
+    assert!(!out.exists());
 }

@@ -164,6 +164,47 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     }
     assert_eq!(results[0]["ape_mean_m"], flown["ape_m"]);
     assert_eq!(results[0]["latent_r2"], flown["latent_r2"]);
+    // without --trajectory a run flies what it was trained on (here a copy that says eight),
+    // and a --trajectory that differs is flown with a note
+    let eight = root.join("eight-run");
+    std::fs::create_dir_all(&eight).unwrap();
+    std::fs::copy(
+        straight.join("weights.safetensors"),
+        eight.join("weights.safetensors"),
+    )
+    .unwrap();
+    let cfg = std::fs::read_to_string(straight.join("config.toml")).unwrap();
+    assert!(cfg.contains("trajectory = \"heart\""), "{cfg}");
+    std::fs::write(
+        eight.join("config.toml"),
+        cfg.replace("trajectory = \"heart\"", "trajectory = \"eight\""),
+    )
+    .unwrap();
+    let e = eight.to_str().unwrap();
+    let flown = json(&sama(&[
+        "simulate",
+        "--controller",
+        "sama-true-z",
+        "--run",
+        e,
+        "--json",
+    ]));
+    assert_eq!(flown["trajectory"], "eight");
+    let out = sama(&[
+        "simulate",
+        "--controller",
+        "sama-true-z",
+        "--run",
+        e,
+        "--trajectory",
+        "heart",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("trained with trajectory `eight`; flying `heart`"),
+        "{err}"
+    );
     // the log has z (from the logged e, through mu) and ẑ (from phi) at every step
     let mut rd = csv::Reader::from_path(&csv).unwrap();
     let header = rd.headers().unwrap().clone();

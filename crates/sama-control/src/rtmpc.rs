@@ -64,7 +64,8 @@ pub struct RtmpcConfig {
     pub ancillary_r_diag: [f64; NU],
     /// Planning horizon N (paper: 25).
     pub horizon: usize,
-    /// Planning step [s] (paper: 0.04).
+    /// Planning step [s] (paper: 0.04, the reference window's spacing; another step reads the
+    /// window between its points).
     pub dt_plan_s: f64,
     /// W = this fraction of the training ranges of f_ext and τ_ext (paper: 1).
     pub disturbance_fraction: f64,
@@ -152,10 +153,10 @@ impl RtmpcConfig {
                 );
             }
         }
-        if self.horizon < 2 || self.horizon > WINDOW_LEN_MAX {
+        if self.horizon < 2 || self.horizon > HORIZON_MAX {
             return bad(
                 "horizon",
-                format!("must be in 2..={WINDOW_LEN_MAX}, got {}", self.horizon),
+                format!("must be in 2..={HORIZON_MAX}, got {}", self.horizon),
             );
         }
         if !(DT_PLAN_MIN_S..=DT_PLAN_MAX_S).contains(&self.dt_plan_s) {
@@ -227,8 +228,10 @@ const DT_PLAN_MAX_S: f64 = 1.0;
 /// draws take 48 bytes a step).
 const TUBE_STEPS_MAX: usize = 1_000_000;
 
-/// The reference window's length bounds the horizon.
-const WINDOW_LEN_MAX: usize = sama_sim::WINDOW_LEN;
+/// The longest horizon: the QP's size (one Riccati factorization per interior-point
+/// iteration, linear in N). Stages past the reference window (0.96 s ahead) follow its last
+/// point at its velocity.
+const HORIZON_MAX: usize = 100;
 
 /// Why a design could not be made.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -386,6 +389,9 @@ impl InputBox {
     /// the exact polytope keeps the QP separable per axis. Where the equilibrium itself leaves a
     /// rotor no margin (a light vehicle with a large external torque at a short arm: the
     /// corners of the test range), that direction gets zero room, never a negative one.
+    /// The tightening by KZ is capped at `tightening_cap` × each input's half-range and, on
+    /// each side, at (1 − `tightening_cap`) × the room between u_eq and that bound: U ⊖ KZ
+    /// always holds u_eq.
     pub fn new(vehicle: &Vehicle, e: &EnvParams, kz: &SVector<f64, NU>, cfg: &RtmpcConfig) -> Self {
         let u_eq = SVector::<f64, NU>::from([-e.fext_z, -e.text_x, -e.text_y, -e.text_z]);
         let (f_min, f_max) = vehicle.thrust_limits();
@@ -448,13 +454,17 @@ impl InputBox {
         let lo = u_eq - SVector::<f64, NU>::from(fall);
         let hi = u_eq + SVector::<f64, NU>::from(rise);
         let half = (hi - lo) * 0.5;
-        let tight = SVector::<f64, NU>::from_fn(|j, _| kz[j].min(cfg.tightening_cap * half[j]));
+        let cap = cfg.tightening_cap;
+        // KZ, at most cap × the half-range, and on each side at most (1 − cap) of the room
+        // from u_eq to that bound, so that u_eq stays inside U ⊖ KZ where the box is lopsided
+        // (a quadrotor's collective has little room below hover)
+        let tight = |j: usize, side: f64| kz[j].min(cap * half[j]).min((1.0 - cap) * side);
         InputBox {
             u_eq,
             lo,
             hi,
-            lo_tight: lo + tight,
-            hi_tight: hi - tight,
+            lo_tight: lo + SVector::<f64, NU>::from_fn(|j, _| tight(j, fall[j])),
+            hi_tight: hi - SVector::<f64, NU>::from_fn(|j, _| tight(j, rise[j])),
         }
     }
 }
@@ -883,25 +893,38 @@ impl Rtmpc {
         let dt = self.cfg.dt_plan_s;
         let drag = e.cdv / e.mass;
         let w = window.points.map(|p| frame.state(&p));
-        qp.x_ref.resize(n + 1, SVector::zeros());
-        for i in 0..=n {
-            let k = i.min(w.len() - 1);
-            let mut r = w[k];
-            if i >= w.len() {
-                // past the window: advance the last point at its velocity
-                let ahead = (i + 1 - w.len()) as f64 * dt;
+        // stage i plans for t + i·dt: window point s = i·dt / WINDOW_DT, between two points
+        // linearly, past the last one advanced at its velocity (the window's own points when
+        // dt = WINDOW_DT, the paper's 0.04 s)
+        let last = w.len() - 1;
+        let at = |s: f64| -> State {
+            if s > last as f64 {
+                let mut r = w[last];
+                let ahead = (s - last as f64) * WINDOW_DT;
                 for j in 0..3 {
                     r[j] += ahead * r[3 + j];
                 }
+                return r;
             }
-            // acceleration of the reference (finite difference of its velocity)
-            let (ka, kb) = if k + 1 < w.len() {
-                (k, k + 1)
+            let k = s.floor() as usize;
+            let f = s - k as f64;
+            if f == 0.0 {
+                w[k]
             } else {
-                (k - 1, k)
-            };
-            let ax = (w[kb][3] - w[ka][3]) / dt;
-            let ay = (w[kb][4] - w[ka][4]) / dt;
+                w[k] + (w[k + 1] - w[k]) * f
+            }
+        };
+        let step = dt / WINDOW_DT;
+        qp.x_ref.resize(n + 1, SVector::zeros());
+        for i in 0..=n {
+            let s = i as f64 * step;
+            let mut r = at(s);
+            // acceleration of the reference (finite difference of its velocity over one stage,
+            // the window's last one past its end)
+            let sa = s.min(last as f64 - step).max(0.0);
+            let (va, vb) = (at(sa), at(sa + step));
+            let ax = (vb[3] - va[3]) / dt;
+            let ay = (vb[4] - va[4]) / dt;
             // tilt that produces it on the hover model with drag and the known force
             r[7] = (ax + drag * r[3] - w_ext[0] / e.mass) / GRAVITY;
             r[6] = -(ay + drag * r[4] - w_ext[1] / e.mass) / GRAVITY;

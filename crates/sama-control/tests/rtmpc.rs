@@ -246,22 +246,32 @@ fn tightened_sets_are_nonempty_over_the_test_range() {
         100.0 * worst_state_margin
     );
     assert!(worst_state_margin > 0.8);
-    // the input box around the equilibrium over random test-range vectors
-    let d = RtmpcDesign::new(&vehicle, &vehicle.nominal_params(), &cfg).unwrap();
-    let mut rng = seeded_rng(3, 0);
-    for _ in 0..2000 {
-        let mut a = [0.0; 13];
-        for (k, r) in test.iter().enumerate() {
-            a[k] = uniform(&mut rng, r[0], r[1]);
-        }
-        let e = EnvParams::from_array(a);
-        let b = InputBox::new(&vehicle, &e, &d.kz, &cfg);
-        for j in 0..NU {
-            assert!(
-                b.lo_tight[j] <= b.u_eq[j] && b.u_eq[j] <= b.hi_tight[j],
-                "{e:?} {b:?}"
-            );
-            assert!(b.hi_tight[j] - b.lo_tight[j] > 0.0);
+    // the input box around the equilibrium over random test-range vectors, for the
+    // hexacopter and the quadrotor (whose collective has 0.64 N below hover at nominal e, less
+    // than its KZ: before the one-sided cap, U ⊖ KZ left hover out)
+    for vehicle in [vehicle, Vehicle::builtin("quadrotor").unwrap()] {
+        let test = vehicle.test_ranges().as_array();
+        let d = RtmpcDesign::new(&vehicle, &vehicle.nominal_params(), &cfg).unwrap();
+        let mut rng = seeded_rng(3, 0);
+        let nominal = std::iter::once(vehicle.nominal_params().to_array());
+        let random = (0..2000).map(|_| {
+            let mut a = [0.0; 13];
+            for (k, r) in test.iter().enumerate() {
+                a[k] = uniform(&mut rng, r[0], r[1]);
+            }
+            a
+        });
+        for a in nominal.chain(random.collect::<Vec<_>>()) {
+            let e = EnvParams::from_array(a);
+            let b = InputBox::new(&vehicle, &e, &d.kz, &cfg);
+            for j in 0..NU {
+                assert!(
+                    b.lo_tight[j] <= b.u_eq[j] && b.u_eq[j] <= b.hi_tight[j],
+                    "{}: {e:?} {b:?}",
+                    vehicle.name()
+                );
+                assert!(b.hi_tight[j] - b.lo_tight[j] > 0.0);
+            }
         }
     }
 }
@@ -394,4 +404,46 @@ fn shipped_expert_config_equals_the_defaults_and_bad_fields_are_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("r_diag"), "{err}");
+}
+
+/// The planning step is a setting: stage i plans for t + i·dt_plan, read from the 0.04 s
+/// reference window between its points. A 1 s horizon at another step tracks the nominal heart
+/// as the paper's 0.04 s × 25 does (before the window was resampled, 0.02 s gave 0.32 m).
+#[test]
+fn another_planning_step_tracks_the_heart_as_the_default_does() {
+    let vehicle = Vehicle::hexacopter();
+    let nominal = Scenario::builtin("nominal").unwrap();
+    let ape = |cfg: RtmpcConfig| {
+        let mut expert = Expert::new(&vehicle, &cfg);
+        let mut env = Environment::new(&nominal, &vehicle, 0);
+        let config = EpisodeConfig {
+            record: false,
+            ..EpisodeConfig::default()
+        };
+        let s = run_episode(
+            &vehicle,
+            &mut env,
+            &Trajectory::heart(),
+            &mut expert,
+            &config,
+        )
+        .summary;
+        assert_eq!((s.violations, s.solver_failures), (0, 0), "{cfg:?}");
+        s.ape_m
+    };
+    let default = ape(RtmpcConfig::default());
+    for (dt_plan_s, horizon) in [(0.02, 50), (0.05, 20)] {
+        let cfg = RtmpcConfig {
+            dt_plan_s,
+            horizon,
+            ..RtmpcConfig::default()
+        };
+        cfg.validate("test").unwrap();
+        let other = ape(cfg);
+        eprintln!("nominal heart: APE {default:.4} m at 0.04 s, {other:.4} m at {dt_plan_s} s");
+        assert!(
+            other < 1.5 * default + 0.002,
+            "{dt_plan_s} s: {other} m against {default} m"
+        );
+    }
 }

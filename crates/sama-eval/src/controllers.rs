@@ -79,10 +79,10 @@ impl Prototype {
                 check_rotors(c.n_act(), vehicle, &file)?;
                 Ok(Prototype::Policy(c))
             }
-            other => Err(EvalError::Usage(format!(
-                "unknown controller `{other}` (--controller): expected one of {}",
-                CONTROLLER_NAMES.join(", ")
-            ))),
+            other => Err(EvalError::UnknownController {
+                name: other.to_string(),
+                expected: CONTROLLER_NAMES.join(", "),
+            }),
         }
     }
 

@@ -29,6 +29,14 @@ pub enum EvalError {
     /// A wrong name or a missing argument.
     #[error("{0}")]
     Usage(String),
+    /// A controller name that does not exist.
+    #[error("unknown controller `{name}`: expected one of {expected}")]
+    UnknownController {
+        /// The name given.
+        name: String,
+        /// The names that exist, comma separated.
+        expected: String,
+    },
     /// A file could not be written or read.
     #[error("{file}: {rule}")]
     File {

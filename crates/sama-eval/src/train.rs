@@ -7,7 +7,7 @@ use sama_learn::{
     Checkpoint, CheckpointStore, CollectSetup, IterationMetrics, LearnError, PolicyWeights,
     Progress, RunDir, TrainConfig,
 };
-use sama_sim::{Scenario, Trajectory, Vehicle};
+use sama_sim::{ConfigError, Scenario, Trajectory, Vehicle};
 
 use crate::EvalError;
 
@@ -76,10 +76,28 @@ pub struct TrainWorld {
 impl TrainWorld {
     /// Resolves the names (or files) of `config`.
     pub fn new(config: &TrainConfig) -> Result<Self, EvalError> {
+        Self::resolve(config, |_| "the training config".to_string())
+    }
+
+    /// [`TrainWorld::new`], a name that is neither built in nor a file reported as a bad
+    /// field of `origin(field)`, where the field's value came from (a config file, a flag).
+    pub fn resolve(
+        config: &TrainConfig,
+        origin: impl Fn(&str) -> String,
+    ) -> Result<Self, EvalError> {
+        let named = |field: &'static str| {
+            let origin = &origin;
+            move |e: ConfigError| match e {
+                ConfigError::UnknownName { .. } => {
+                    ConfigError::invalid(&origin(field), field, e.to_string())
+                }
+                e => e,
+            }
+        };
         Ok(TrainWorld {
-            vehicle: Vehicle::resolve(&config.vehicle)?,
-            scenario: Scenario::resolve(&config.scenario)?,
-            trajectory: Trajectory::resolve(&config.trajectory)?,
+            vehicle: Vehicle::resolve(&config.vehicle).map_err(named("vehicle"))?,
+            scenario: Scenario::resolve(&config.scenario).map_err(named("scenario"))?,
+            trajectory: Trajectory::resolve(&config.trajectory).map_err(named("trajectory"))?,
         })
     }
 

@@ -202,8 +202,9 @@ impl Phase2Config {
         check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
     }
 
-    /// The first iteration that fine-tunes pi (and so labels its rollouts), if any.
-    fn first_finetune_iteration(&self) -> Option<usize> {
+    /// The first iteration that fine-tunes pi (and so labels its rollouts), if any: the last
+    /// `finetune_iterations`, but never iteration 0 (which flies the true z).
+    pub fn first_finetune_iteration(&self) -> Option<usize> {
         (self.finetune_iterations > 0 && self.iterations > 1).then(|| {
             self.iterations
                 .saturating_sub(self.finetune_iterations)
