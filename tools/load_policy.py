@@ -1,5 +1,6 @@
 """Load a sama policy (weights.safetensors of a run directory) into PyTorch and check it.
 
+    pip install torch safetensors      # CPU wheels are enough
     python tools/load_policy.py RUN_DIR [CHECK.json]
 
 pi and mu become nn.Sequential modules with the file's tensor names (pi.0.weight … pi.4.bias,
@@ -10,18 +11,33 @@ adds to each history row the residual force of paper eq. 8 on the nominal mass (
 `sama_policy::PhiInput`), which `estimate` computes from consecutive rows. With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
+
+From Python (with tools/ on sys.path, e.g. `sys.path.insert(0, "tools")`):
+
+    from load_policy import SamaPolicy
+    policy = SamaPolicy("runs/sama-100-ft-heart-seed0/weights.safetensors")
+    obs = policy.observation(x, window)   # x [B, 12], window [B, 25, 12] or [B, 300], world frame
+    thrusts = policy(obs, env)            # env [B, 13] (sama-true-z); phi: policy.estimate(...)
+
+x = (p, v, roll/pitch/yaw, ω) as in docs/simulator.md (z up, ZYX Euler angles, ω in the body
+frame); the window's point n is the reference at t + n·0.04 s (p, v, then six zeros); the
+thrusts are the rotors in the order of the vehicle file's `rotors`, in N.
 Needs: torch, safetensors.
 """
 import json
 import sys
 
-import torch
-from torch import nn
+try:
+    import torch
+    from torch import nn
+    from safetensors import safe_open
+    from safetensors.torch import load_file
+except ImportError as err:  # the one message a user needs, not a traceback
+    sys.exit(f"load_policy.py needs PyTorch and safetensors ({err}): pip install torch safetensors")
 
 DT_S = 0.002  # the history's step (500 Hz)
 GRAVITY = 9.81
-from safetensors import safe_open
-from safetensors.torch import load_file
+WINDOW_LEN = 25  # reference points, 0.04 s apart
 
 
 def sequential(tensors, prefix):
@@ -76,6 +92,32 @@ class SamaPolicy(nn.Module):
             self.register_buffer(f"{name}_mean", t[f"norm.{name}.mean"])
             self.register_buffer(f"{name}_std", t[f"norm.{name}.std"])
 
+    def observation(self, x, window):
+        """o = [x, x_ref] [B, 312] as sama builds it (`sama_policy::observation`) in the file's
+        reference frame (metadata `ref_frame`): the window's positions relative to the vehicle's
+        and, in the heading frames, every horizontal vector rotated by −yaw."""
+        frame = self.metadata.get("ref_frame", "heading")
+        x = torch.as_tensor(x, dtype=torch.float32)
+        ref = torch.as_tensor(window, dtype=torch.float32).reshape(x.shape[0], WINDOW_LEN, 12).clone()
+        x = x.clone()
+        if frame != "absolute":
+            ref[..., 0:3] -= x[:, None, 0:3]
+        if frame == "heading-local":
+            x[:, 0:3] = 0.0
+        if frame in ("heading", "heading-local"):
+            # in f64 as sama does (its sin/cos of the f32 yaw are exact to f32 rounding)
+            yaw = x[:, 8].double()
+            s, c = torch.sin(yaw).float(), torch.cos(yaw).float()
+
+            def rotate(v, k, s, c):
+                a, b = v[..., k].clone(), v[..., k + 1].clone()
+                v[..., k], v[..., k + 1] = c * a + s * b, -s * a + c * b
+
+            rotate(x, 3, s, c)
+            for k in (0, 3):
+                rotate(ref, k, s[:, None], c[:, None])
+        return torch.cat([x, ref.reshape(x.shape[0], -1)], dim=1)
+
     def forward(self, obs, env):
         o = (obs - self.obs_mean) / self.obs_std
         if self.mu is not None:
@@ -110,6 +152,8 @@ class SamaPolicy(nn.Module):
 
 
 if __name__ == "__main__":
+    if len(sys.argv) not in (2, 3):
+        sys.exit(__doc__.split("\n\n")[1])
     policy = SamaPolicy(f"{sys.argv[1]}/weights.safetensors")
     print(policy.metadata)
     print(policy)
@@ -119,6 +163,10 @@ if __name__ == "__main__":
             a = policy(torch.tensor(check["obs"]), torch.tensor(check["env"]))
         diff = (a - torch.tensor(check["act"])).abs().max().item()
         print(f"largest difference to sama's own forward pass: {diff:.3g} N")
+        if "x" in check:
+            o = policy.observation(check["x"], check["window"])
+            diff = (o - torch.tensor(check["obs"])).abs().max().item()
+            print(f"largest difference to sama's observation: {diff:.3g}")
         if policy.phi is not None and "z_hat" in check:
             with torch.no_grad():
                 z = policy.estimate(torch.tensor(check["x_hist"]), torch.tensor(check["a_hist"]))

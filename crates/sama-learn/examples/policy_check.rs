@@ -3,7 +3,8 @@
 //!
 //! `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`
 //!
-//! The inputs are the observations o = [x, x_ref] (in the run's reference frame) and e at ten
+//! The inputs are the states x, the reference windows (world frame, 25 × 12 row-major), the
+//! observations o = [x, x_ref] built from them (in the run's reference frame) and e at ten
 //! points of a heart flown by the expert in the nominal environment; if the policy has phi,
 //! also three histories of that flight (400 states and rotor thrusts, newest first) and the ẑ
 //! that `sama-policy` computes incrementally for them.
@@ -34,9 +35,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &EpisodeConfig::default(),
     );
     let (mut obs, mut envs, mut acts) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut xs, mut windows) = (Vec::new(), Vec::new());
     for rec in episode.log.iter().step_by(500) {
         let mut o = vec![0.0f32; N_OBS];
-        observation(&rec.x, &trajectory.window(rec.t), frame, &mut o);
+        let window = trajectory.window(rec.t);
+        observation(&rec.x, &window, frame, &mut o);
+        xs.push(rec.x.iter().map(|v| *v as f32).collect::<Vec<_>>());
+        windows.push(window.flatten().map(|v| v as f32).to_vec());
         let mut e = vec![0.0f32; N_ENV];
         environment(&rec.params, &mut e);
         let mut z = vec![0.0f32; w.n_latent()];
@@ -47,7 +52,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         envs.push(e);
         acts.push(a);
     }
-    let mut doc = serde_json::json!({"obs": obs, "env": envs, "act": acts});
+    let mut doc = serde_json::json!({
+        "x": xs, "window": windows, "obs": obs, "env": envs, "act": acts
+    });
     if w.has_phi() {
         let log = &episode.log;
         let x32 = |k: usize| -> Vec<f32> { log[k].x.iter().map(|v| *v as f32).collect() };

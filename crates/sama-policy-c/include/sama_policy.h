@@ -40,6 +40,19 @@
  * An SA policy (no latent): sama_policy_act(&policy, o, NULL, 0, thrusts, 6). A Phase-1 policy
  * with e known: sama_policy_encode(&policy, e, z, 8), then act with z. After init succeeded,
  * only the arguments (NULL, lengths, storage) can make a call fail.
+ *
+ * Conventions (those of training, docs/simulator.md; convert from NED/FRD before the calls):
+ *   - world frame z up; body frame with z_B along the rotors' thrust; Euler angles ZYX
+ *     (yaw, then pitch, then roll), ω in the body frame; SI units;
+ *   - window point n is the reference at t + n·0.04 s, n = 0 … 24 (point 0 is now): p, v, then
+ *     six zeros;
+ *   - thrusts[i] is rotor i of the vehicle file's `rotors` list, in N, as the rotors apply them
+ *     (saturate to the thrust limits before sending, and push what was applied);
+ *   - phi's history is one pair per 2 ms step: call sama_phi_push exactly once per 2 ms control
+ *     step (a 400-pair history is 0.8 s; another rate is not what phi was trained on);
+ *   - the weights bytes may have any alignment (read little-endian in place);
+ *   - a control task needs about 8 KB of stack (the largest frame, 4.5 KB: act's scratch);
+ *   - msg may have any length: the message is cut to fit (at a character), NUL-terminated.
  */
 #ifndef SAMA_POLICY_H
 #define SAMA_POLICY_H
