@@ -221,8 +221,7 @@ impl RunDir {
         struct Format {
             format: Option<u32>,
         }
-        let f: Format =
-            toml::from_str(&text).map_err(|e| file_err(&path, e.message().to_string()))?;
+        let f: Format = parse_toml(&text, &file)?;
         if f.format != Some(RUN_FORMAT) {
             return Err(file_err(
                 &path,

@@ -194,6 +194,15 @@ impl Scenario {
                 ));
             }
             check_finite(file, &field("offset_m"), r.offset_m)?;
+            let acts = |t: &PartialParams| t.as_array().iter().any(Option::is_some);
+            if !acts(&r.set) && !acts(&r.scale_nominal) {
+                return Err(ConfigError::invalid(
+                    file,
+                    field("set"),
+                    "the region sets and scales nothing: give it `set` or `scale_nominal` \
+                     entries (or remove it)",
+                ));
+            }
             // The overridden entries must still form a physical e: apply each table to a
             // vector of ones (scales act on a positive nominal, so their sign is what matters);
             // the rules are per entry, so the tables can be checked one at a time.

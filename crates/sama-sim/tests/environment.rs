@@ -158,6 +158,14 @@ fn scenario_errors_name_the_file_and_field() {
             && err.contains("> 0"),
         "{err}"
     );
+    let empty = "name = \"x\"\n[base]\nranges = \"train\"\nswitch_probability = 0.1\n[[regions]]\nnormal = [1.0, 0.0, 0.0]\noffset_m = 0.0\n";
+    let err = Scenario::from_toml(empty, "e.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("e.toml") && err.contains("regions[0].set") && err.contains("nothing"),
+        "{err}"
+    );
     let err = Scenario::resolve("windy").unwrap_err().to_string();
     assert!(
         err.contains("unknown scenario `windy`") && err.contains("model-error"),
