@@ -205,11 +205,11 @@ impl FlownArgs {
             Some(dir) => Some(RunDir::open(dir)?.1),
             None => None,
         };
-        let notes = std::cell::RefCell::new(Vec::new());
-        let pick = |flag: Option<&str>, field: &str, of_run: Option<&str>, default: &str| {
+        let mut notes = Vec::new();
+        let mut pick = |flag: Option<&str>, field: &str, of_run: Option<&str>, default: &str| {
             if let (Some(flag), Some(of_run), Some(dir)) = (flag, of_run, run) {
                 if flag != of_run {
-                    notes.borrow_mut().push(format!(
+                    notes.push(format!(
                         "note: {} was trained with {field} `{of_run}`; flying `{flag}` (--{field})",
                         dir.display()
                     ));
@@ -233,13 +233,25 @@ impl FlownArgs {
             (None, Some(c)) => c.expert,
             (path, _) => load_expert_config(path)?,
         };
-        Ok((
+        let (vehicle, trajectory) = (
             Vehicle::resolve(&vehicle)?,
             Trajectory::resolve(&trajectory)?,
-            expert,
-            notes.into_inner(),
-        ))
+        );
+        notes.extend(outside_x_note(&trajectory, &vehicle));
+        Ok((vehicle, trajectory, expert, notes))
     }
+}
+
+/// A note where the reference leaves the vehicle's state constraint set X.
+pub fn outside_x_note(trajectory: &Trajectory, vehicle: &Vehicle) -> Option<String> {
+    trajectory.leaves(vehicle.state_bounds()).map(|why| {
+        format!(
+            "note: the trajectory `{}` leaves the state bounds of the vehicle `{}` ({why}): \
+             the expert's plans keep the state inside them",
+            trajectory.name(),
+            vehicle.name()
+        )
+    })
 }
 
 /// Arguments of `sama inspect`.

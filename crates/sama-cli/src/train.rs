@@ -195,6 +195,9 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             (RunDir::create(&out, &config)?, config, world)
         }
     };
+    if let Some(note) = crate::commands::outside_x_note(&world.trajectory, &world.vehicle) {
+        eprintln!("{note}");
+    }
     let setup = world.setup(&config);
     let (scenario, trajectory) = (&world.scenario, &world.trajectory);
     let p1 = &config.phase1;

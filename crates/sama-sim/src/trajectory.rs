@@ -206,6 +206,28 @@ impl Trajectory {
         }
     }
 
+    /// Where the reference first leaves the state constraint set X of `bounds` (its positions
+    /// and velocities, sampled every 10 ms over the episode and the window past its end), as
+    /// a sentence for a note; None if it stays inside. A reference outside X asks the expert
+    /// for plans it cannot make (its QP keeps the state in X ⊖ Z).
+    pub fn leaves(&self, bounds: &crate::StateBounds) -> Option<String> {
+        let (lo, hi) = bounds.as_box();
+        let names = ["p_x", "p_y", "p_z", "v_x", "v_y", "v_z"];
+        let end = self.duration_s() + (WINDOW_LEN - 1) as f64 * WINDOW_DT;
+        let steps = (end / 0.01).ceil() as usize;
+        (0..=steps).find_map(|k| {
+            let t = k as f64 * 0.01;
+            let x = self.sample(t).to_state();
+            (0..6).find(|&j| x[j] < lo[j] || x[j] > hi[j]).map(|j| {
+                let unit = if j < 3 { "m" } else { "m/s" };
+                format!(
+                    "at t = {t:.2} s its {} = {:.3} {unit} is outside [{}, {}] {unit}",
+                    names[j], x[j], lo[j], hi[j]
+                )
+            })
+        })
+    }
+
     /// The reference window at time `t`: samples at t + n·0.04 s, n = 0…24.
     pub fn window(&self, t: f64) -> RefWindow {
         let mut points = [State::zeros(); WINDOW_LEN];

@@ -145,3 +145,19 @@ fn bad_csv_trajectories_name_file_line_and_rule() {
         assert!(!err.contains('\n'));
     }
 }
+
+/// The built-in curves stay inside the hexacopter's X; a file that leaves it is named with the
+/// first entry and time it does.
+#[test]
+fn a_reference_outside_the_state_bounds_is_found() {
+    let vehicle = sama_sim::Vehicle::hexacopter();
+    let bounds = vehicle.state_bounds();
+    assert_eq!(Trajectory::heart().leaves(bounds), None);
+    assert_eq!(Trajectory::eight().leaves(bounds), None);
+    // 0 → 6 m along x in 1 s: 6 m/s, beyond v_max, and then beyond the flight space
+    let fast = "t,px,py,pz\n0,0,0,1\n1,6,0,1\n";
+    let t =
+        Trajectory::Samples(SampledTrajectory::from_csv(fast, "fast.csv", "fast".into()).unwrap());
+    let why = t.leaves(bounds).expect("leaves X");
+    assert!(why.contains("v_x = 6.000 m/s"), "{why}");
+}
