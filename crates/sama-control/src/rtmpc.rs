@@ -908,6 +908,7 @@ impl Rtmpc {
             }
             let k = s.floor() as usize;
             let f = s - k as f64;
+            // on a point itself (and the last point has no next one to blend)
             if f == 0.0 {
                 w[k]
             } else {

@@ -27,6 +27,28 @@ offset_m = 0.0
 set = { fext_x = 0.0, fext_y = 6.0, fext_z = 0.0 }
 "#;
 
+/// One heart of the expert of `cfg` in realization 0 of `scenario`, not recorded.
+fn expert_on_the_heart(
+    vehicle: &Vehicle,
+    scenario: &Scenario,
+    cfg: &RtmpcConfig,
+) -> sama_sim::EpisodeSummary {
+    let mut expert = Expert::new(vehicle, cfg);
+    let mut env = Environment::new(scenario, vehicle, 0);
+    let config = EpisodeConfig {
+        record: false,
+        ..EpisodeConfig::default()
+    };
+    run_episode(
+        vehicle,
+        &mut env,
+        &Trajectory::heart(),
+        &mut expert,
+        &config,
+    )
+    .summary
+}
+
 /// Wraps the expert and keeps every `every`-th QP it solved.
 struct Recorder {
     expert: Expert,
@@ -253,7 +275,6 @@ fn tightened_sets_are_nonempty_over_the_test_range() {
         let test = vehicle.test_ranges().as_array();
         let d = RtmpcDesign::new(&vehicle, &vehicle.nominal_params(), &cfg).unwrap();
         let mut rng = seeded_rng(3, 0);
-        let nominal = std::iter::once(vehicle.nominal_params().to_array());
         let random = (0..2000).map(|_| {
             let mut a = [0.0; 13];
             for (k, r) in test.iter().enumerate() {
@@ -261,7 +282,7 @@ fn tightened_sets_are_nonempty_over_the_test_range() {
             }
             a
         });
-        for a in nominal.chain(random.collect::<Vec<_>>()) {
+        for a in std::iter::once(vehicle.nominal_params().to_array()).chain(random) {
             let e = EnvParams::from_array(a);
             let b = InputBox::new(&vehicle, &e, &d.kz, &cfg);
             for j in 0..NU {
@@ -327,20 +348,7 @@ fn infeasible_start_is_reported_and_the_fallback_acts() {
 fn expert_tracks_the_heart_under_wind_with_true_parameters() {
     let vehicle = Vehicle::hexacopter();
     let wind = Scenario::from_toml(NOMINAL_WIND, "nominal-wind").unwrap();
-    let mut expert = Expert::new(&vehicle, &RtmpcConfig::default());
-    let mut env = Environment::new(&wind, &vehicle, 0);
-    let config = EpisodeConfig {
-        record: false,
-        ..EpisodeConfig::default()
-    };
-    let ep = run_episode(
-        &vehicle,
-        &mut env,
-        &Trajectory::heart(),
-        &mut expert,
-        &config,
-    );
-    let s = ep.summary;
+    let s = expert_on_the_heart(&vehicle, &wind, &RtmpcConfig::default());
     eprintln!(
         "expert heart + nominal wind: APE {:.4} m, {} failures",
         s.ape_m, s.solver_failures
@@ -414,20 +422,7 @@ fn another_planning_step_tracks_the_heart_as_the_default_does() {
     let vehicle = Vehicle::hexacopter();
     let nominal = Scenario::builtin("nominal").unwrap();
     let ape = |cfg: RtmpcConfig| {
-        let mut expert = Expert::new(&vehicle, &cfg);
-        let mut env = Environment::new(&nominal, &vehicle, 0);
-        let config = EpisodeConfig {
-            record: false,
-            ..EpisodeConfig::default()
-        };
-        let s = run_episode(
-            &vehicle,
-            &mut env,
-            &Trajectory::heart(),
-            &mut expert,
-            &config,
-        )
-        .summary;
+        let s = expert_on_the_heart(&vehicle, &nominal, &cfg);
         assert_eq!((s.violations, s.solver_failures), (0, 0), "{cfg:?}");
         s.ape_m
     };

@@ -249,6 +249,17 @@ struct Message<'a> {
     full: bool,
 }
 
+impl<'a> Message<'a> {
+    /// An empty message in `buf`.
+    fn new(buf: &'a mut [u8]) -> Self {
+        Message {
+            buf,
+            len: 0,
+            full: false,
+        }
+    }
+}
+
 impl core::fmt::Write for Message<'_> {
     fn write_str(&mut self, s: &str) -> core::fmt::Result {
         if self.full {
@@ -295,11 +306,7 @@ pub unsafe extern "C" fn sama_policy_init(
         // SAFETY: the caller's contract on `msg`.
         let buf = unsafe { core::slice::from_raw_parts_mut(msg as *mut u8, msg_len) };
         buf[0] = 0;
-        Some(Message {
-            buf,
-            len: 0,
-            full: false,
-        })
+        Some(Message::new(buf))
     };
     let slot = match storage::<PolicySlot, _>(p) {
         Ok(s) => s as *mut PolicySlot,
@@ -558,22 +565,14 @@ mod tests {
     #[test]
     fn a_cut_message_keeps_its_start_and_nothing_after_the_cut() {
         let mut buf = [0xffu8; 5];
-        let mut m = Message {
-            buf: &mut buf,
-            len: 0,
-            full: false,
-        };
+        let mut m = Message::new(&mut buf);
         // room for 4 bytes: "ab", then 2 of the 6 of "→→", which hold no whole character
         for piece in ["ab", "→→", ")"] {
             m.write_str(piece).unwrap();
         }
         assert_eq!(&buf[..3], b"ab\0");
         let mut buf = [0xffu8; 6];
-        let mut m = Message {
-            buf: &mut buf,
-            len: 0,
-            full: false,
-        };
+        let mut m = Message::new(&mut buf);
         for piece in ["ab", "c"] {
             m.write_str(piece).unwrap();
         }
