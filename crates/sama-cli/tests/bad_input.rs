@@ -87,7 +87,11 @@ fn unknown_field_in_a_vehicle_file() {
     );
     expect_error(
         &["simulate", "--vehicle", &path],
-        &["vehicle.toml:", "unknown field `motor_count`"],
+        &[
+            "vehicle.toml:",
+            "field `motor_count`",
+            "unknown field `motor_count`",
+        ],
     );
 }
 
@@ -168,7 +172,12 @@ fn an_array_longer_than_its_field_is_refused() {
     );
     expect_error(
         &["simulate", "--vehicle", &path],
-        &["vehicle.toml:", "invalid length 3", "an array of 2 numbers"],
+        &[
+            "vehicle.toml:",
+            "field `params.train.mass`",
+            "invalid length 3",
+            "an array of 2 numbers",
+        ],
     );
 }
 

@@ -83,22 +83,120 @@ pub fn read_text(path: &Path) -> Result<String, ConfigError> {
     })
 }
 
-/// Parses TOML into `T`, turning toml's multi-line report into one line with the line number.
+/// Parses TOML into `T`, turning toml's multi-line report into one line with the line number
+/// and, where the text shows it, the field (`phase1.epochs`, `regions.set.fext_y`).
 pub fn parse_toml<T: serde::de::DeserializeOwned>(
     text: &str,
     file: &str,
 ) -> Result<T, ConfigError> {
     toml::from_str(text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-            .unwrap_or(1);
+        let start = e.span().map_or(0, |s| s.start.min(text.len()));
+        let line = text[..start].matches('\n').count() + 1;
+        let message = e.message().trim().replace('\n', " ");
         ConfigError::Parse {
             file: file.to_string(),
             line,
-            message: e.message().trim().replace('\n', " "),
+            message: match toml_field_at(text, start) {
+                Some(field) => format!("field `{field}`: {message}"),
+                None => message,
+            },
         }
     })
+}
+
+/// The dotted path of the key whose value (or which key itself) starts at byte `offset` of a
+/// TOML text: the nearest table header above it, then the keys of the line up to `offset`
+/// (inline tables nest). `None` where the line shows no key (a continuation line of a
+/// multi-line array, a header, an offset that is not on a char boundary). toml reports only a
+/// span, and naming the field from it keeps us off a second parser or another dependency.
+fn toml_field_at(text: &str, offset: usize) -> Option<String> {
+    let line_start = text.get(..offset)?.rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
+    let before = &text[line_start..offset];
+    // The keys of the line before the offset, one per inline-table depth.
+    let mut keys: Vec<String> = Vec::new();
+    let mut depth = 0usize;
+    let mut in_array = 0usize;
+    let mut token = String::new();
+    let mut quote: Option<char> = None;
+    for c in before.chars() {
+        if let Some(q) = quote {
+            if c == q {
+                quote = None;
+            }
+            token.push(c);
+            continue;
+        }
+        match c {
+            '"' | '\'' => {
+                quote = Some(c);
+                token.push(c);
+            }
+            '=' => {
+                keys.truncate(depth);
+                keys.push(unquote(token.trim()));
+                token.clear();
+            }
+            '{' => {
+                depth += 1;
+                token.clear();
+            }
+            '}' => {
+                depth = depth.saturating_sub(1);
+                keys.truncate(depth + 1);
+                token.clear();
+            }
+            '[' => in_array += 1,
+            ']' => in_array = in_array.saturating_sub(1),
+            ',' => token.clear(),
+            '#' => return None,
+            _ => token.push(c),
+        }
+    }
+    // An unknown field's span is the key itself: the offset starts a bare key followed by
+    // `=`, at the start of the line or of an inline table's entry.
+    let rest = &text[offset..line_end];
+    let at_entry = matches!(before.trim_end().chars().last(), None | Some('{' | ','));
+    if let (true, 0, Some(eq)) = (at_entry, in_array, rest.find('=')) {
+        let key = rest[..eq].trim();
+        if !key.is_empty() && key.chars().all(is_bare_key_char) {
+            keys.truncate(depth);
+            keys.push(key.to_string());
+        }
+    }
+    keys.truncate(depth + 1);
+    if keys.is_empty() || keys.iter().any(|k| k.is_empty()) {
+        return None;
+    }
+    let header = text[..line_start].lines().rev().find_map(table_header);
+    Some(match header {
+        Some(h) => format!("{h}.{}", keys.join(".")),
+        None => keys.join("."),
+    })
+}
+
+/// The name of a `[table]` or `[[array.of.tables]]` header line, or `None` for any other line.
+fn table_header(line: &str) -> Option<String> {
+    let l = line.trim();
+    let inner = l.strip_prefix("[[").map_or_else(
+        || l.strip_prefix('[').map(|r| r.split_once(']')),
+        |r| Some(r.split_once("]]")),
+    )??;
+    let (name, tail) = inner;
+    let tail = tail.trim();
+    let is_header = !name.trim().is_empty()
+        && name.trim().chars().all(|c| is_bare_key_char(c) || c == '"')
+        && (tail.is_empty() || tail.starts_with('#'));
+    is_header.then(|| name.trim().to_string())
+}
+
+/// Characters of a bare or dotted key (spaces around its dots included).
+fn is_bare_key_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | ' ' | '.')
+}
+
+fn unquote(key: &str) -> String {
+    key.trim_matches(|c| c == '"' || c == '\'').to_string()
 }
 
 /// Checks that a value is finite, naming the field otherwise.
@@ -133,4 +231,64 @@ where
     let len = v.len();
     v.try_into()
         .map_err(|_| serde::de::Error::invalid_length(len, &Entries(N)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field(text: &str, at: &str) -> Option<String> {
+        toml_field_at(text, text.find(at).expect("marker in text"))
+    }
+
+    #[test]
+    fn the_field_is_named_from_the_span_of_toml_s_error() {
+        let text = "seed = 0\n[phase1]\nepochs = \"forty\"\nepoch = 3\n";
+        assert_eq!(field(text, "\"forty\"").as_deref(), Some("phase1.epochs"));
+        assert_eq!(field(text, "epoch = 3").as_deref(), Some("phase1.epoch"));
+        assert_eq!(field(text, "0\n").as_deref(), Some("seed"));
+        let regions = "[base]\nranges = \"test\"\n\n[[regions]] # the wind\nset = { fext_x = 0.0, fext_y = \"a\" }\n";
+        assert_eq!(
+            field(regions, "\"a\"").as_deref(),
+            Some("regions.set.fext_y")
+        );
+        assert_eq!(
+            field(regions, "fext_x").as_deref(),
+            Some("regions.set.fext_x")
+        );
+        let arrays = "[expert]\nq_diag = [1.0, \"x=y\"]\nr = [\n  1.0,\n  \"z\",\n]\n";
+        assert_eq!(field(arrays, "\"x=y\"").as_deref(), Some("expert.q_diag"));
+        // A continuation line of a multi-line array shows no key.
+        assert_eq!(field(arrays, "\"z\""), None);
+        assert_eq!(field("a = 1 # b = 2", "2"), None);
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Inner {
+        epochs: usize,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Outer {
+        seed: u64,
+        phase1: Inner,
+    }
+
+    #[test]
+    fn parse_errors_name_file_line_and_field() {
+        let err = |text: &str| parse_toml::<Outer>(text, "c.toml").unwrap_err().to_string();
+        assert_eq!(
+            err("seed = 0\n[phase1]\nepochs = \"forty\"\n"),
+            "c.toml:3: field `phase1.epochs`: invalid type: string \"forty\", expected usize"
+        );
+        let unknown = err("seed = 0\n[phase1]\nepochs = 1\nepoch = 3\n");
+        assert!(
+            unknown.starts_with("c.toml:4: field `phase1.epoch`: unknown field `epoch`"),
+            "{unknown}"
+        );
+    }
 }
