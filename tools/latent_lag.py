@@ -9,7 +9,14 @@ z itself would reach as an estimate if it were d seconds late, z(t - d), for d f
 0.4 s (the first d steps hold z(0)); then the means over the logs. Under a parameter process
 that switches some entry of e every few hundred milliseconds, R² is bounded by how quickly any
 estimator can see a switch, and the lagged oracle says which lag a given R² needs.
-Needs: numpy.
+
+    python tools/latent_lag.py --run RUN_DIR LOG.csv [LOG.csv ...]
+
+adds oracles that are late by group of e: mu (the run's weights.safetensors) applied to the
+log's true e with the wrench (f_ext, tau_ext) on time and the model entries (mass, inertia,
+drag, arm) late by d, or held at the training midpoint (an estimator that never learns them),
+or with the mass alone on time. They say which entries an estimate must see how soon.
+Needs: numpy (and with --run, torch and safetensors for tools/load_policy.py).
 """
 import csv
 import sys
@@ -30,6 +37,21 @@ def lagged(z, steps):
     return np.vstack([np.repeat(z[:1], steps, axis=0), z[:-steps]])
 
 
+# The environment vector's columns in a log (docs/simulator.md), and its groups.
+ENV_COLUMNS = ["mass", "jx", "jy", "jz", "cdv", "cdw", "arm",
+               "fext_x", "fext_y", "fext_z", "text_x", "text_y", "text_z"]
+MASS, OTHER_MODEL, WRENCH = [0], list(range(1, 7)), list(range(7, 13))
+# (label, [(entries, lag in s or None for the training midpoint), ...])
+GROUP_ORACLES = [
+    ("model 0.1s", [(MASS + OTHER_MODEL, 0.1)]),
+    ("model 0.2s", [(MASS + OTHER_MODEL, 0.2)]),
+    ("model 0.4s", [(MASS + OTHER_MODEL, 0.4)]),
+    ("model mid", [(MASS + OTHER_MODEL, None)]),
+    ("mass, rest mid", [(OTHER_MODEL, None)]),
+    ("mass 0.1s, rest mid", [(MASS, 0.1), (OTHER_MODEL, None)]),
+]
+
+
 def load(path):
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -38,23 +60,58 @@ def load(path):
     dims = sum(1 for k in rows[0] if k.startswith("zhat"))
     z = np.array([[float(r[f"z{d}"]) for d in range(1, dims + 1)] for r in rows])
     zhat = np.array([[float(r[f"zhat{d}"]) for d in range(1, dims + 1)] for r in rows])
-    return z, zhat
+    e = np.array([[float(r[c]) for c in ENV_COLUMNS] for r in rows])
+    return z, zhat, e
 
 
-def main(paths):
-    print("R² of:", "phi " + " ".join(f"z(t-{d:g}s)" for d in LAGS_S))
+def encoder(run_dir):
+    """z = mu(e) of the run, and e's training midpoint."""
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+    import torch
+    from load_policy import SamaPolicy
+
+    policy = SamaPolicy(f"{run_dir}/weights.safetensors")
+    if policy.mu is None:
+        sys.exit(f"{run_dir}: the policy has no encoder mu (an `sa` run)")
+
+    def mu(e):
+        with torch.no_grad():
+            e = torch.as_tensor(e, dtype=torch.float32)
+            return policy.mu((e - policy.env_mean) / policy.env_std).double().numpy()
+
+    return mu, policy.env_mean.double().numpy()
+
+
+def main(paths, run_dir=None):
+    mu, midpoint = encoder(run_dir) if run_dir else (None, None)
+    labels = [f"z(t-{d:g}s)" for d in LAGS_S]
+    if mu:
+        labels += [f"wrench on time, {label}" for label, _ in GROUP_ORACLES]
+    print("R² of: phi |", " | ".join(labels))
     table = []
     for path in paths:
-        z, zhat = load(path)
+        z, zhat, e = load(path)
         row = [pooled_r2(z, zhat)] + [
             pooled_r2(z, lagged(z, int(round(d / DT_S)))) for d in LAGS_S
         ]
+        for _, groups in GROUP_ORACLES if mu else []:
+            late = e.copy()
+            for entries, d in groups:
+                late[:, entries] = (
+                    midpoint[entries] if d is None
+                    else lagged(e, int(round(d / DT_S)))[:, entries]
+                )
+            row.append(pooled_r2(z, mu(late)))
         table.append(row)
         print(path, " ".join(f"{v:7.3f}" for v in row))
     print("mean: ", " ".join(f"{v:7.3f}" for v in np.mean(table, axis=0)))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 2:
+    args = sys.argv[1:]
+    run = None
+    if args[:1] == ["--run"] and len(args) >= 2:
+        run, args = args[1], args[2:]
+    if not args:
         sys.exit(__doc__)
-    main(sys.argv[1:])
+    main(args, run)
