@@ -380,9 +380,10 @@ pub fn episodes_parser() -> impl clap::builder::TypedValueParser<Value = usize> 
 /// Arguments of `sama bench`.
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Comma-separated controllers to time.
-    #[arg(long, default_value = "lqr,expert,rtmpc-do")]
-    controllers: String,
+    /// Comma-separated controllers to time (default: lqr, expert, rtmpc-do, and with --run the
+    /// run's learned controller: sama after Phase 2, sa, or else sama-true-z).
+    #[arg(long)]
+    controllers: Option<String>,
     #[command(flatten)]
     flown: FlownArgs,
     /// Scenario flown while timing (paper Table III: heart + wind).
@@ -410,7 +411,16 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         scenario: &scenario,
         trajectory: &trajectory,
     };
-    let names = controller_list(&args.controllers)?;
+    let names = match (&args.controllers, &args.run) {
+        (Some(list), _) => controller_list(list)?,
+        (None, run) => {
+            let mut v: Vec<String> = ["lqr", "expert", "rtmpc-do"].map(String::from).into();
+            if let Some(run) = run {
+                v.push(learned_controller(run, &vehicle, &expert)?.to_string());
+            }
+            v
+        }
+    };
     // every controller is built (files read, names checked) before any is timed
     let protos = names
         .iter()
@@ -438,6 +448,22 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The controller a run directory's weights fly: `sama` after Phase 2, `sa` for an SA run,
+/// else `sama-true-z` (a Phase-1 run with a latent); where none of them loads, the error of
+/// `sama`, which names the file and what is wrong with it.
+fn learned_controller(run: &Path, vehicle: &Vehicle, expert: &RtmpcConfig) -> Result<&'static str> {
+    let mut first = None;
+    for name in ["sama", "sa", "sama-true-z"] {
+        match Prototype::new(name, vehicle, expert, Some(run)) {
+            Ok(_) => return Ok(name),
+            Err(e) => {
+                first.get_or_insert(e);
+            }
+        }
+    }
+    Err(first.expect("three names were tried").into())
 }
 
 /// Arguments of `sama eval`.

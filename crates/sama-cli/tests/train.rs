@@ -164,6 +164,20 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     }
     assert_eq!(results[0]["ape_mean_m"], flown["ape_m"]);
     assert_eq!(results[0]["latent_r2"], flown["latent_r2"]);
+    // `sama bench --run` without --controllers times the run's learned controller too
+    let bench = json(&sama(&[
+        "bench",
+        "--run",
+        straight.to_str().unwrap(),
+        "--json",
+    ]));
+    let timed: Vec<&str> = bench["controllers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["controller"].as_str().unwrap())
+        .collect();
+    assert_eq!(timed, ["lqr", "expert", "rtmpc-do", "sama"]);
     // without --trajectory a run flies what it was trained on (here a copy that says eight),
     // and a --trajectory that differs is flown with a note
     let eight = root.join("eight-run");
