@@ -480,8 +480,8 @@ pub struct EvalArgs {
     /// Scenario name or TOML file.
     #[arg(long, default_value = "wind")]
     scenario: String,
-    /// Comma-separated controllers (default: sama, sama-true-z, expert, rtmpc-do, and sa with
-    /// --sa-run).
+    /// Comma-separated controllers (default: the --run policy's (sama and sama-true-z after
+    /// Phase 2, sa for an SA run, else sama-true-z), sa with --sa-run, expert, rtmpc-do).
     #[arg(long)]
     controllers: Option<String>,
     /// Episodes per controller: the realizations of seeds 0…N−1 (as `simulate --seed k`).
@@ -502,14 +502,18 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let names: Vec<String> = match &args.controllers {
         Some(list) => controller_list(list)?,
         None => {
-            let mut v: Vec<String> = ["sama", "sama-true-z", "expert", "rtmpc-do"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect();
-            if args.sa_run.is_some() {
-                v.insert(2, "sa".into());
+            let mut v: Vec<&str> = match &args.run {
+                Some(run) => match learned_controller(run, &vehicle, &expert)? {
+                    "sama" => vec!["sama", "sama-true-z"],
+                    other => vec![other],
+                },
+                None => Vec::new(),
+            };
+            if args.sa_run.is_some() && !v.contains(&"sa") {
+                v.push("sa");
             }
-            v
+            v.extend(["expert", "rtmpc-do"]);
+            v.into_iter().map(String::from).collect()
         }
     };
     let seeds: Vec<u64> = (0..args.episodes as u64).collect();

@@ -52,6 +52,17 @@ fn kill_once(args: &[&str], file: &Path) {
     child.wait().unwrap();
 }
 
+/// The `controller` of each row of the JSON array `key` (`sama eval`: results, `sama bench`:
+/// controllers).
+fn controllers(v: &serde_json::Value, key: &str) -> Vec<String> {
+    v[key]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["controller"].as_str().unwrap().to_string())
+        .collect()
+}
+
 fn train(dir: &Path, config: &Path) -> serde_json::Value {
     json(&sama(&[
         "train",
@@ -171,13 +182,22 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         straight.to_str().unwrap(),
         "--json",
     ]));
-    let timed: Vec<&str> = bench["controllers"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["controller"].as_str().unwrap())
-        .collect();
-    assert_eq!(timed, ["lqr", "expert", "rtmpc-do", "sama"]);
+    assert_eq!(
+        controllers(&bench, "controllers"),
+        ["lqr", "expert", "rtmpc-do", "sama"]
+    );
+    let ev = json(&sama(&[
+        "eval",
+        "--run",
+        straight.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(
+        controllers(&ev, "results"),
+        ["sama", "sama-true-z", "expert", "rtmpc-do"]
+    );
     // without --trajectory a run flies what it was trained on (here a copy that says eight),
     // and a --trajectory that differs is flown with a note
     let eight = root.join("eight-run");
@@ -355,6 +375,51 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
             phase1_only.to_str().unwrap(),
         ],
         &["weights.safetensors", "needs the adaptation module phi"],
+    );
+    // without --controllers, `eval` and `bench` fly what a run's weights hold
+    let p1 = phase1_only.to_str().unwrap();
+    let ev = json(&sama(&["eval", "--run", p1, "--episodes", "1", "--json"]));
+    assert_eq!(
+        controllers(&ev, "results"),
+        ["sama-true-z", "expert", "rtmpc-do"]
+    );
+    let sa_config = root.join("sa.toml");
+    std::fs::write(&sa_config, SMALL.replace("sama-25", "sa")).unwrap();
+    let sa_run = root.join("sa-run");
+    let sa_dir = sa_run.to_str().unwrap();
+    let out = sama(&[
+        "train",
+        "--config",
+        sa_config.to_str().unwrap(),
+        "--phase",
+        "1",
+        "--out",
+        sa_dir,
+        "--final-eval",
+        "1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ev = json(&sama(&[
+        "eval",
+        "--run",
+        sa_dir,
+        "--episodes",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(controllers(&ev, "results"), ["sa", "expert", "rtmpc-do"]);
+    let bench = json(&sama(&["bench", "--run", sa_dir, "--json"]));
+    assert_eq!(
+        controllers(&bench, "controllers"),
+        ["lqr", "expert", "rtmpc-do", "sa"]
+    );
+    bad(
+        &["simulate", "--controller", "sama", "--run", sa_dir],
+        &["weights.safetensors", "this is an SA policy", "use `sa`"],
     );
 
     let corrupt = root.join("corrupt");

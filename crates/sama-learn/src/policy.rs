@@ -39,6 +39,9 @@ pub enum PolicyError {
     /// `sama` needs phi; the file ends after Phase 1.
     #[error("{0}: controller `sama` needs the adaptation module phi, but this policy has none (Phase 2 has not run: `sama train --resume DIR`, or fly `sama-true-z`)")]
     NeedsPhi(String),
+    /// `sama` needs a latent; the file is an SA policy, which has no Phase 2.
+    #[error("{0}: controller `sama` needs an encoder mu and the adaptation module phi, but this is an SA policy, which has neither (use `sa`)")]
+    SaNotSama(String),
 }
 
 fn read_policy(bytes: Arc<[u8]>, file: &str) -> Result<Policy<Arc<[u8]>>, PolicyError> {
@@ -178,6 +181,9 @@ impl SamaController {
     /// From the bytes of a weights file called `file`, which must hold phi.
     pub fn new(bytes: Arc<[u8]>, file: &str) -> Result<Self, PolicyError> {
         let policy = read_policy(bytes, file)?;
+        if policy.n_latent() == 0 {
+            return Err(PolicyError::SaNotSama(file.into()));
+        }
         if !policy.has_phi() {
             return Err(PolicyError::NeedsPhi(file.into()));
         }
