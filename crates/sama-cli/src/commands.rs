@@ -9,6 +9,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
+use sama_eval::controllers::learned_controller;
 use sama_eval::{ControllerEval, EvalError, Prototype};
 use sama_learn::policy::latent_r2;
 use sama_learn::RunDir;
@@ -416,7 +417,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         (None, run) => {
             let mut v: Vec<String> = ["lqr", "expert", "rtmpc-do"].map(String::from).into();
             if let Some(run) = run {
-                v.push(learned_controller(run, &vehicle, &expert)?.to_string());
+                v.push(learned_controller(run)?.to_string());
             }
             v
         }
@@ -448,22 +449,6 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// The controller a run directory's weights fly: `sama` after Phase 2, `sa` for an SA run,
-/// else `sama-true-z` (a Phase-1 run with a latent); where none of them loads, the error of
-/// `sama`, which names the file and what is wrong with it.
-fn learned_controller(run: &Path, vehicle: &Vehicle, expert: &RtmpcConfig) -> Result<&'static str> {
-    let mut first = None;
-    for name in ["sama", "sa", "sama-true-z"] {
-        match Prototype::new(name, vehicle, expert, Some(run)) {
-            Ok(_) => return Ok(name),
-            Err(e) => {
-                first.get_or_insert(e);
-            }
-        }
-    }
-    Err(first.expect("three names were tried").into())
 }
 
 /// Arguments of `sama eval`.
@@ -503,7 +488,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         Some(list) => controller_list(list)?,
         None => {
             let mut v: Vec<&str> = match &args.run {
-                Some(run) => match learned_controller(run, &vehicle, &expert)? {
+                Some(run) => match learned_controller(run)? {
                     "sama" => vec!["sama", "sama-true-z"],
                     other => vec![other],
                 },

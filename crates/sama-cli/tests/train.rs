@@ -63,6 +63,20 @@ fn controllers(v: &serde_json::Value, key: &str) -> Vec<String> {
         .collect()
 }
 
+/// Checks the controllers that `sama eval` and `sama bench` fly for `run` without
+/// --controllers.
+fn assert_default_controllers(run: &Path, eval: &[&str], bench: &[&str]) {
+    let run = run.to_str().unwrap();
+    let ev = json(&sama(&["eval", "--run", run, "--episodes", "1", "--json"]));
+    assert_eq!(controllers(&ev, "results"), eval, "sama eval --run {run}");
+    let timed = json(&sama(&["bench", "--run", run, "--json"]));
+    assert_eq!(
+        controllers(&timed, "controllers"),
+        bench,
+        "sama bench --run {run}"
+    );
+}
+
 fn train(dir: &Path, config: &Path) -> serde_json::Value {
     json(&sama(&[
         "train",
@@ -175,28 +189,11 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     }
     assert_eq!(results[0]["ape_mean_m"], flown["ape_m"]);
     assert_eq!(results[0]["latent_r2"], flown["latent_r2"]);
-    // `sama bench --run` without --controllers times the run's learned controller too
-    let bench = json(&sama(&[
-        "bench",
-        "--run",
-        straight.to_str().unwrap(),
-        "--json",
-    ]));
-    assert_eq!(
-        controllers(&bench, "controllers"),
-        ["lqr", "expert", "rtmpc-do", "sama"]
-    );
-    let ev = json(&sama(&[
-        "eval",
-        "--run",
-        straight.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--json",
-    ]));
-    assert_eq!(
-        controllers(&ev, "results"),
-        ["sama", "sama-true-z", "expert", "rtmpc-do"]
+    // without --controllers, `eval` and `bench` fly what a run's weights hold
+    assert_default_controllers(
+        &straight,
+        &["sama", "sama-true-z", "expert", "rtmpc-do"],
+        &["lqr", "expert", "rtmpc-do", "sama"],
     );
     // without --trajectory a run flies what it was trained on (here a copy that says eight),
     // and a --trajectory that differs is flown with a note
@@ -376,12 +373,10 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         ],
         &["weights.safetensors", "needs the adaptation module phi"],
     );
-    // without --controllers, `eval` and `bench` fly what a run's weights hold
-    let p1 = phase1_only.to_str().unwrap();
-    let ev = json(&sama(&["eval", "--run", p1, "--episodes", "1", "--json"]));
-    assert_eq!(
-        controllers(&ev, "results"),
-        ["sama-true-z", "expert", "rtmpc-do"]
+    assert_default_controllers(
+        &phase1_only,
+        &["sama-true-z", "expert", "rtmpc-do"],
+        &["lqr", "expert", "rtmpc-do", "sama-true-z"],
     );
     let sa_config = root.join("sa.toml");
     std::fs::write(&sa_config, SMALL.replace("sama-25", "sa")).unwrap();
@@ -403,19 +398,10 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let ev = json(&sama(&[
-        "eval",
-        "--run",
-        sa_dir,
-        "--episodes",
-        "1",
-        "--json",
-    ]));
-    assert_eq!(controllers(&ev, "results"), ["sa", "expert", "rtmpc-do"]);
-    let bench = json(&sama(&["bench", "--run", sa_dir, "--json"]));
-    assert_eq!(
-        controllers(&bench, "controllers"),
-        ["lqr", "expert", "rtmpc-do", "sa"]
+    assert_default_controllers(
+        &sa_run,
+        &["sa", "expert", "rtmpc-do"],
+        &["lqr", "expert", "rtmpc-do", "sa"],
     );
     bad(
         &["simulate", "--controller", "sama", "--run", sa_dir],

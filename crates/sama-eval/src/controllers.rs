@@ -4,7 +4,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use sama_control::{Expert, Lqr, LqrWeights, RtmpcConfig, RtmpcDo, UkfNoise};
-use sama_learn::{PolicyController, PolicyWeights, RunDir, SamaController};
+use sama_learn::{LearnError, PolicyController, PolicyWeights, RunDir, SamaController};
 use sama_sim::{Controller, Vehicle, DT_S};
 
 use crate::EvalError;
@@ -109,6 +109,18 @@ impl Prototype {
 }
 
 /// The bytes and path of the weights of run directory `run`, for the learned controller `name`.
+/// The learned controller that a run's weights fly: `sama` when they hold phi, `sama-true-z`
+/// with an encoder mu alone (a Phase-1 run), `sa` without a latent (an SA run).
+pub fn learned_controller(run: &Path) -> Result<&'static str, EvalError> {
+    let (bytes, file) = policy_bytes("sama", Some(run))?;
+    let w = PolicyWeights::from_safetensors(&bytes, &file, None).map_err(LearnError::from)?;
+    Ok(match (w.phi.is_some(), w.n_latent() > 0) {
+        (true, _) => "sama",
+        (false, true) => "sama-true-z",
+        (false, false) => "sa",
+    })
+}
+
 fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), EvalError> {
     let Some(dir) = run else {
         return Err(EvalError::Usage(format!(
