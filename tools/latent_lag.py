@@ -15,7 +15,8 @@ estimator can see a switch, and the lagged oracle says which lag a given R² nee
 adds oracles that are late by group of e: mu (the run's weights.safetensors) applied to the
 log's true e with the wrench (f_ext, tau_ext) on time and the model entries (mass, inertia,
 drag, arm) late by d, or held at the training midpoint (an estimator that never learns them),
-or with the mass alone on time. They say which entries an estimate must see how soon.
+or with the mass alone on time; and with the external torque or force alone late (the rest on
+time). They say which entries an estimate must see how soon.
 Needs: numpy (and with --run, torch and safetensors for tools/load_policy.py).
 """
 import csv
@@ -40,15 +41,21 @@ def lagged(z, steps):
 # The environment vector's columns in a log (docs/simulator.md), and its groups.
 ENV_COLUMNS = ["mass", "jx", "jy", "jz", "cdv", "cdw", "arm",
                "fext_x", "fext_y", "fext_z", "text_x", "text_y", "text_z"]
-MASS, OTHER_MODEL, WRENCH = [0], list(range(1, 7)), list(range(7, 13))
-# (label, [(entries, lag in s or None for the training midpoint), ...])
+MASS, OTHER_MODEL = [0], list(range(1, 7))
+FORCE, TORQUE = list(range(7, 10)), list(range(10, 13))
+# (label, [(entries, lag in s or None for the training midpoint), ...]); the entries not named
+# are on time
 GROUP_ORACLES = [
-    ("model 0.1s", [(MASS + OTHER_MODEL, 0.1)]),
-    ("model 0.2s", [(MASS + OTHER_MODEL, 0.2)]),
-    ("model 0.4s", [(MASS + OTHER_MODEL, 0.4)]),
-    ("model mid", [(MASS + OTHER_MODEL, None)]),
-    ("mass, rest mid", [(OTHER_MODEL, None)]),
-    ("mass 0.1s, rest mid", [(MASS, 0.1), (OTHER_MODEL, None)]),
+    ("wrench on time, model 0.1s", [(MASS + OTHER_MODEL, 0.1)]),
+    ("wrench on time, model 0.2s", [(MASS + OTHER_MODEL, 0.2)]),
+    ("wrench on time, model 0.4s", [(MASS + OTHER_MODEL, 0.4)]),
+    ("wrench on time, model mid", [(MASS + OTHER_MODEL, None)]),
+    ("wrench on time, mass, rest mid", [(OTHER_MODEL, None)]),
+    ("wrench on time, mass 0.1s, rest mid", [(MASS, 0.1), (OTHER_MODEL, None)]),
+    ("torque 0.1s", [(TORQUE, 0.1)]),
+    ("torque 0.4s", [(TORQUE, 0.4)]),
+    ("force 0.1s", [(FORCE, 0.1)]),
+    ("torque 0.4s, model 0.2s", [(TORQUE, 0.4), (MASS + OTHER_MODEL, 0.2)]),
 ]
 
 
@@ -86,7 +93,7 @@ def main(paths, run_dir=None):
     mu, midpoint = encoder(run_dir) if run_dir else (None, None)
     labels = [f"z(t-{d:g}s)" for d in LAGS_S]
     if mu:
-        labels += [f"wrench on time, {label}" for label, _ in GROUP_ORACLES]
+        labels += [label for label, _ in GROUP_ORACLES]
     print("R² of: phi |", " | ".join(labels))
     table = []
     for path in paths:

@@ -8,7 +8,8 @@ mu.0.weight … mu.2.bias), and phi (after Phase 2) a module with phi.mlp (Linea
 ReLU), phi.conv (3 × Conv1d(32, 32, 8, stride 4) with ReLU) and phi.head (Linear(128, 8)); the
 normalizations come along as plain tensors. A file with metadata `phi_input = pairs+force`
 adds to each history row the residual force of paper eq. 8 on the nominal mass (see
-`sama_policy::PhiInput`), which `estimate` computes from consecutive rows. With CHECK.json (from
+`sama_policy::PhiInput`), which `estimate` computes from consecutive rows; `pairs+force+alpha`
+adds the angular acceleration on the nominal inertia after it. With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
 
@@ -142,12 +143,22 @@ class SamaPolicy(nn.Module):
         f = torch.cat([f, torch.zeros_like(f[:, :1])], dim=1)
         return f / self.env_std[7:10]
 
+    def angular_acceleration(self, x_hist):
+        """α̂ of each row from the row after it, normalized [B, 400, 3]: J̄ (ω_t − ω_{t−1}) / Δt
+        over the training half-width of tau_ext; 0 in the oldest row, as the force."""
+        a = self.env_mean[1:4] * (x_hist[:, :-1, 9:12] - x_hist[:, 1:, 9:12]) / DT_S
+        a = torch.cat([a, torch.zeros_like(a[:, :1])], dim=1)
+        return a / self.env_std[10:13]
+
     def estimate(self, x_hist, a_hist):
         """ẑ from states [B, 400, 12] and rotor thrusts [B, 400, rotors], newest first."""
         u = [(x_hist - self.obs_mean[:12]) / self.obs_std[:12],
              (a_hist - self.act_mean) / self.act_std]
-        if self.metadata.get("phi_input", "pairs") == "pairs+force":
+        kind = self.metadata.get("phi_input", "pairs")
+        if kind in ("pairs+force", "pairs+force+alpha"):
             u.append(self.residual_force(x_hist, a_hist))
+        if kind == "pairs+force+alpha":
+            u.append(self.angular_acceleration(x_hist))
         return self.phi(torch.cat(u, dim=-1))
 
 

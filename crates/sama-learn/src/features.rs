@@ -52,7 +52,7 @@ pub(crate) mod ref_frame_serde {
     }
 }
 
-/// `phi_input` in config files: `"pairs+force"` or `"pairs"`.
+/// `phi_input` in config files: `"pairs+force"`, `"pairs+force+alpha"` or `"pairs"`.
 pub(crate) mod phi_input_serde {
     use super::PhiInput;
     use serde::{Deserializer, Serializer};
@@ -62,7 +62,12 @@ pub(crate) mod phi_input_serde {
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<PhiInput, D::Error> {
-        super::deserialize_named(d, PhiInput::parse, "phi_input", "pairs+force or pairs")
+        super::deserialize_named(
+            d,
+            PhiInput::parse,
+            "phi_input",
+            "pairs+force, pairs+force+alpha or pairs",
+        )
     }
 }
 

@@ -65,8 +65,12 @@ pub struct Phase2Config {
     pub learning_rate_final: Option<f64>,
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
     pub eval_episodes: usize,
-    /// What phi's history rows hold: `pairs+force` (default: the pair and the residual force
-    /// of eq. 8 on the nominal mass, [`PhiInput::PairsForce`]) or `pairs` (the paper's (x, a)).
+    /// What phi's history rows hold: `pairs+force+alpha` (default since session 25: the pair,
+    /// the residual force of eq. 8 on the nominal mass and the angular acceleration on the
+    /// nominal inertia, [`PhiInput::PairsForceAlpha`]), `pairs+force` (without the angular
+    /// acceleration, [`PhiInput::PairsForce`]: the default of sessions 10–24, which the runs
+    /// of those sessions state in their config) or `pairs` (the paper's (x, a), and what a run
+    /// config without the key, from before session 10, was trained with).
     #[serde(with = "crate::features::phi_input_serde")]
     pub phi_input: PhiInput,
     /// Phase 2's loss: `pi-sensitivity` (default since session 16: (ẑ − z)ᵀ M (ẑ − z) with
@@ -135,7 +139,7 @@ impl Default for Phase2Config {
             learning_rate: 1e-3,
             learning_rate_final: Some(1e-4),
             eval_episodes: 10,
-            phi_input: PhiInput::PairsForce,
+            phi_input: PhiInput::PairsForceAlpha,
             loss: Phase2Loss::PiSensitivity,
             finetune_iterations: 6,
             finetune_epochs: 10,

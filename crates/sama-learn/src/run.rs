@@ -235,7 +235,12 @@ impl RunDir {
         let mut config: TrainConfig = parse_toml(&text, &file)?;
         let lacks = phase2_keys_lacking(
             &text,
-            ["learning_rate_final", "loss", "finetune_iterations"],
+            [
+                "learning_rate_final",
+                "loss",
+                "finetune_iterations",
+                "phi_input",
+            ],
         );
         if lacks[0] {
             config.phase2.learning_rate_final = Some(config.phase2.learning_rate);
@@ -245,6 +250,9 @@ impl RunDir {
         }
         if lacks[2] {
             config.phase2.finetune_iterations = 0;
+        }
+        if lacks[3] {
+            config.phase2.phi_input = crate::weights::PhiInput::Pairs;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -583,9 +591,9 @@ mod tests {
     use super::RunDir;
     use crate::run::TrainConfig;
 
-    /// A run's `config.toml` from before the falling rate, the weighted loss and the
-    /// fine-tuning of pi reads as the constant rate, the MSE and the frozen pi it was trained
-    /// with; one written now reads as written.
+    /// A run's `config.toml` from before the falling rate, the weighted loss, the fine-tuning
+    /// of pi and the setting of phi's rows reads as the constant rate, the MSE, the frozen pi
+    /// and the pairs it was trained with; one written now reads as written.
     #[test]
     fn a_run_config_without_newer_keys_reads_as_it_was_trained() {
         let root = std::env::temp_dir().join(format!("sama-run-rate-{}", std::process::id()));
@@ -597,9 +605,14 @@ mod tests {
         let old: String = text
             .lines()
             .filter(|l| {
-                !["learning_rate_final", "loss", "finetune_iterations"]
-                    .iter()
-                    .any(|k| l.starts_with(k))
+                ![
+                    "learning_rate_final",
+                    "loss",
+                    "finetune_iterations",
+                    "phi_input",
+                ]
+                .iter()
+                .any(|k| l.starts_with(k))
             })
             .map(|l| format!("{l}\n"))
             .collect();
@@ -612,12 +625,17 @@ mod tests {
         );
         assert_eq!(read.phase2.loss, crate::phase2::Phase2Loss::Mse);
         assert_eq!(read.phase2.finetune_iterations, 0);
+        assert_eq!(read.phase2.phi_input, crate::weights::PhiInput::Pairs);
         assert_eq!(read.phase1, now.phase1);
         // straight through serde, the same file would take the new defaults
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
         assert_eq!(naive.phase2.loss, crate::phase2::Phase2Loss::PiSensitivity);
         assert_eq!(naive.phase2.finetune_iterations, 6);
+        assert_eq!(
+            naive.phase2.phi_input,
+            crate::weights::PhiInput::PairsForceAlpha
+        );
         std::fs::remove_dir_all(&root).unwrap();
     }
 

@@ -20,7 +20,8 @@
 //! phi reads a history `[400, 12 + rotors]`, newest row first, each row (x, a) normalized with
 //! the first 12 entries of `norm.obs` and with `norm.act` (`sama-policy` documents the layout
 //! and the start-of-episode fill); with metadata `phi_input = pairs+force` each row adds the
-//! residual force (3 entries, `sama_policy::PhiInput`) and `phi.mlp.0` takes 12 + rotors + 3.
+//! residual force (3 entries, `sama_policy::PhiInput`) and `phi.mlp.0` takes 12 + rotors + 3;
+//! with `pairs+force+alpha` the angular acceleration follows (3 more: 12 + rotors + 6).
 //!
 //! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`, `phi_input`. The policy is
 //! a = denorm(pi([o_n, z])) with z = mu(e_n) (paper eq. 6–7); SA is a = denorm(pi(o_n)).
@@ -637,7 +638,7 @@ impl PolicyWeights {
             Some(v) => PhiInput::parse(&v).ok_or_else(|| {
                 werr(
                     file,
-                    format!("metadata `phi_input` must be pairs or pairs+force, got `{v}`"),
+                    format!("metadata `phi_input` must be pairs, pairs+force or pairs+force+alpha, got `{v}`"),
                 )
             })?,
         };

@@ -217,7 +217,9 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
     let other = Phase2Config {
         phi_input: match cfg.phi_input {
             sama_policy::PhiInput::Pairs => sama_policy::PhiInput::PairsForce,
-            sama_policy::PhiInput::PairsForce => sama_policy::PhiInput::Pairs,
+            sama_policy::PhiInput::PairsForce | sama_policy::PhiInput::PairsForceAlpha => {
+                sama_policy::PhiInput::Pairs
+            }
         },
         ..small()
     };

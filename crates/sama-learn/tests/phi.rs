@@ -1,7 +1,7 @@
 //! phi three ways: burn's stride-4 network on whole windows (the paper's, as PyTorch computes
 //! it), the dilated chunk form training uses, and `sama-policy`'s incremental form that flies,
-//! for both history rows (`pairs`, `pairs+force`); the residual force of `pairs+force`
-//! against the simulator; and the R² that scores ẑ.
+//! for every history row (`pairs`, `pairs+force`, `pairs+force+alpha`); the residual force
+//! and the angular acceleration against the simulator; and the R² that scores ẑ.
 
 use burn::tensor::{Tensor, TensorData};
 use rand::RngCore;
@@ -14,6 +14,11 @@ use sama_sim::process::{seeded_rng, uniform};
 
 const N_ACT: usize = 6;
 const T: usize = 700;
+const INPUTS: [PhiInput; 3] = [
+    PhiInput::Pairs,
+    PhiInput::PairsForce,
+    PhiInput::PairsForceAlpha,
+];
 
 /// A policy with phi reading rows of `input` and non-trivial normalizations, and a random
 /// episode of (x, a): x a random walk (as a flight's states are close from step to step), a
@@ -39,6 +44,9 @@ fn setup(input: PhiInput) -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_AC
     for k in 7..10 {
         w.env_norm.std[k] = 2.6;
     }
+    // J̄ [kg m²] and the half-width of τ_ext [N m], as the hexacopter's ranges give them
+    w.env_norm.mean[1..4].copy_from_slice(&[0.012, 0.012, 0.021]);
+    w.env_norm.std[10..13].copy_from_slice(&[0.42, 0.42, 0.042]);
     w.phi = Some(PhiWeights::init(input.row_len(N_ACT), 8, &mut rng));
     w.phi_input = input;
     let mut xs = Vec::new();
@@ -86,7 +94,7 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 
 #[test]
 fn incremental_phi_equals_burn_on_whole_windows_and_chunks() {
-    for input in [PhiInput::Pairs, PhiInput::PairsForce] {
+    for input in INPUTS {
         incremental_equals_burn(input);
     }
 }
@@ -109,10 +117,12 @@ fn incremental_equals_burn(input: PhiInput) {
         policy.phi_push(&mut hist, &xs[t], &acts[t]);
         assert_eq!(&hist.last_row()[..d], &u[t * d..(t + 1) * d], "row {t}");
     }
-    if input == PhiInput::PairsForce {
-        let force = |t: usize| u[t * d + d - 3..(t + 1) * d].to_vec();
-        assert_eq!(force(0), vec![0.0; 3], "no pair before step 0");
-        assert!(force(1).iter().any(|f| f.abs() > 1e-3), "{:?}", force(1));
+    // the entries after the pair: 0 without a pair before them, else not
+    let pair = N_STATE + N_ACT;
+    let extra = |t: usize| u[t * d + pair..(t + 1) * d].to_vec();
+    assert_eq!(extra(0), vec![0.0; d - pair], "no pair before step 0");
+    for k in 0..d - pair {
+        assert!(extra(1)[k].abs() > 1e-3, "{input:?}: {:?}", extra(1));
     }
 
     let device = training_device();
@@ -176,7 +186,7 @@ fn incremental_equals_burn(input: PhiInput) {
 
 #[test]
 fn phi_round_trips_and_bad_phi_is_refused() {
-    for input in [PhiInput::Pairs, PhiInput::PairsForce] {
+    for input in INPUTS {
         let (w, _, _) = setup(input);
         let bytes = w.to_safetensors();
         let back = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect("reads");
@@ -211,13 +221,48 @@ fn phi_round_trips_and_bad_phi_is_refused() {
     assert_eq!(err.name, "phi.head.weight");
 }
 
+/// A tilted vehicle moving at (1, 0.5, −0.2) m/s and turning at `rate_body` [rad/s], its six
+/// rotors at 2.5 N (no torque), one simulator step (RK4, 2 ms) under `e`: the state before and
+/// after it, and the row `policy` makes of the step.
+fn one_step(
+    policy: &Policy<Vec<u8>>,
+    e: &sama_sim::EnvParams,
+    rate_body: nalgebra::Vector3<f64>,
+) -> (sama_sim::RigidBodyState, sama_sim::RigidBodyState, Vec<f32>) {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use sama_sim::{rk4_step, RigidBodyState, RotorThrusts, Vehicle, Wrench, DT_S};
+    let vehicle = Vehicle::hexacopter();
+    let mut s = RigidBodyState::at_rest(Vector3::new(0.5, -0.3, 1.2));
+    s.velocity_world = Vector3::new(1.0, 0.5, -0.2);
+    s.attitude = UnitQuaternion::from_euler_angles(0.2, -0.1, 0.7).into_inner();
+    s.rate_body = rate_body;
+    let f = RotorThrusts::from_slice(&[2.5; 6]).expect("six rotors");
+    let (thrust_n, torque_body) = vehicle.wrench(&f, e.arm);
+    assert!(torque_body.norm() < 1e-12, "equal thrusts make no torque");
+    let next = rk4_step(
+        &s,
+        &Wrench {
+            thrust_n,
+            torque_body,
+        },
+        e,
+        DT_S,
+    );
+    let x32 = |s: &RigidBodyState| s.to_state().map(|v| v as f32);
+    let (x0, x1) = (x32(&s), x32(&next));
+    let a = [2.5f32; 6];
+    let mut u = vec![0.0f32; policy.phi_input_len()];
+    policy.phi_input(x1.as_slice(), Some(&a), Some((x0.as_slice(), &a)), &mut u);
+    (s, next, u)
+}
+
 /// `pairs+force`: over one simulator step (RK4, 2 ms) of a tilted, moving vehicle under an
 /// external force, the residual force equals f_ext + f_drag on the nominal mass, and adds
 /// (m̄ − m)(v̇ + g z) on another mass (paper eq. 8 rearranged).
 #[test]
 fn residual_force_is_the_external_force_over_a_simulator_step() {
-    use nalgebra::{UnitQuaternion, Vector3};
-    use sama_sim::{rk4_step, RigidBodyState, RotorThrusts, Vehicle, Wrench, DT_S, GRAVITY};
+    use nalgebra::Vector3;
+    use sama_sim::{Vehicle, DT_S, GRAVITY};
     let (w, _, _) = setup(PhiInput::PairsForce);
     let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
     let d = policy.phi_input_len();
@@ -227,25 +272,7 @@ fn residual_force_is_the_external_force_over_a_simulator_step() {
         let mut e = vehicle.nominal_params();
         e.mass = mass;
         (e.fext_x, e.fext_y, e.fext_z) = (1.0, -2.0, 0.5);
-        let mut s = RigidBodyState::at_rest(Vector3::new(0.5, -0.3, 1.2));
-        s.velocity_world = Vector3::new(1.0, 0.5, -0.2);
-        s.attitude = UnitQuaternion::from_euler_angles(0.2, -0.1, 0.7).into_inner();
-        let f = RotorThrusts::from_slice(&[2.5; 6]).expect("six rotors");
-        let (thrust_n, torque_body) = vehicle.wrench(&f, e.arm);
-        let next = rk4_step(
-            &s,
-            &Wrench {
-                thrust_n,
-                torque_body,
-            },
-            &e,
-            DT_S,
-        );
-        let x32 = |s: &RigidBodyState| s.to_state().map(|v| v as f32);
-        let (x0, x1) = (x32(&s), x32(&next));
-        let a = [2.5f32; 6];
-        let mut u = vec![0.0f32; d];
-        policy.phi_input(x1.as_slice(), Some(&a), Some((x0.as_slice(), &a)), &mut u);
+        let (s, next, u) = one_step(&policy, &e, Vector3::zeros());
         let v_dot = (next.velocity_world - s.velocity_world) / DT_S;
         let drag = -e.cdv * (s.velocity_world + next.velocity_world) / 2.0;
         let expect = Vector3::new(e.fext_x, e.fext_y, e.fext_z)
@@ -262,6 +289,45 @@ fn residual_force_is_the_external_force_over_a_simulator_step() {
     }
     assert_eq!(sama_policy::GRAVITY_M_S2, GRAVITY as f32);
     assert_eq!(sama_policy::PHI_DT_S, DT_S as f32);
+}
+
+/// `pairs+force+alpha`: over one simulator step of a rotating vehicle on the nominal inertia
+/// under an external torque, with thrusts that make no torque, J̄ α̂ equals τ_ext − ω × J ω −
+/// c_dω ω at the step's middle (eq. 8's rotational row), and the residual force before it is
+/// unchanged.
+#[test]
+fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
+    use nalgebra::Vector3;
+    use sama_sim::Vehicle;
+    let (mut w, _, _) = setup(PhiInput::PairsForceAlpha);
+    let vehicle = Vehicle::hexacopter();
+    let mut e = vehicle.nominal_params();
+    w.env_norm.mean[1..4].copy_from_slice(&[e.jx as f32, e.jy as f32, e.jz as f32]);
+    (e.text_x, e.text_y, e.text_z) = (0.2, -0.3, 0.03);
+    let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
+    let d = policy.phi_input_len();
+    assert_eq!(d, N_STATE + N_ACT + 6);
+    let (s, next, u) = one_step(&policy, &e, Vector3::new(0.8, -0.5, 1.5));
+    let mut only_force = w.clone();
+    only_force.phi_input = PhiInput::PairsForce;
+    only_force.phi = Some(PhiWeights::init(d - 3, 8, &mut seeded_rng(1, 1)));
+    let force = Policy::from_bytes(only_force.to_safetensors()).expect("valid policy");
+    assert_eq!(
+        &u[..d - 3],
+        &one_step(&force, &e, s.rate_body).2[..],
+        "the pair and the force as pairs+force has them"
+    );
+    let omega = (s.rate_body + next.rate_body) / 2.0;
+    let j = e.inertia();
+    let expect = e.torque_ext_body() - omega.cross(&j.component_mul(&omega)) - omega * e.cdw;
+    for k in 0..3 {
+        let got = u[d - 3 + k] as f64 * w.env_norm.std[10 + k] as f64;
+        assert!(
+            (got - expect[k]).abs() < 2e-3 * w.env_norm.std[10 + k] as f64,
+            "axis {k}: J̄ α̂ {got} N m, expected {} N m",
+            expect[k]
+        );
+    }
 }
 
 /// An unknown `phi_input` in the metadata is refused by both readers, naming the key.

@@ -641,8 +641,10 @@ impl Layout {
             "must be heading, heading-local, relative or absolute",
             "ref_frame",
         ))?;
-        let phi_input =
-            PhiInput::parse(phi_input).ok_or(err("must be pairs or pairs+force", "phi_input"))?;
+        let phi_input = PhiInput::parse(phi_input).ok_or(err(
+            "must be pairs, pairs+force or pairs+force+alpha",
+            "phi_input",
+        ))?;
 
         // a tensor by name: its start in the data section, checked against `shape`
         let tensor = |name: &'static str, shape: &[usize]| -> Result<Option<F32s>, PolicyError> {
@@ -818,7 +820,7 @@ impl Layout {
                     let w = tensor(wn, &s[..rank]).map_err(|e| {
                         if e.rule == "has the wrong shape" {
                             PolicyError {
-                                rule: "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
+                                rule: "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force, + 6 with pairs+force+alpha) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
                                 ..e
                             }
                         } else {
@@ -907,7 +909,8 @@ impl<B: AsRef<[u8]>> Policy<B> {
         self.layout.phi_input
     }
 
-    /// Width of one history row: 12 + rotors, + 3 with [`PhiInput::PairsForce`].
+    /// Width of one history row: 12 + rotors, + 3 with [`PhiInput::PairsForce`], + 6 with
+    /// [`PhiInput::PairsForceAlpha`].
     pub fn phi_input_len(&self) -> usize {
         self.layout.phi_input.row_len(self.n_act())
     }
@@ -916,7 +919,8 @@ impl<B: AsRef<[u8]>> Policy<B> {
     /// first 12 entries of `norm.obs` (they are x), a by `norm.act`; `a = None` gives the row of
     /// the start-of-episode fill (the mean training thrust, normalized 0). With
     /// [`PhiInput::PairsForce`] the residual force f̂ follows, from `prev`, the pair (x, a) of
-    /// the step before (0 without one).
+    /// the step before (0 without one), and with [`PhiInput::PairsForceAlpha`] the angular
+    /// acceleration α̂ after it.
     pub fn phi_input(
         &self,
         x: &[f32],
@@ -936,13 +940,25 @@ impl<B: AsRef<[u8]>> Policy<B> {
                 None => 0.0,
             };
         }
-        if self.layout.phi_input == PhiInput::PairsForce {
+        if self.layout.phi_input != PhiInput::Pairs {
             let f = match prev {
                 Some((xp, ap)) => residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS)),
                 None => [0.0; 3],
             };
             for k in 0..3 {
                 u[N_STATE + n_act + k] = f[k] / env.1.get(data, E_FEXT + k);
+            }
+        }
+        if self.layout.phi_input == PhiInput::PairsForceAlpha {
+            for k in 0..3 {
+                u[N_STATE + n_act + 3 + k] = match prev {
+                    Some((xp, _)) => {
+                        env.0.get(data, E_INERTIA + k) * (x[9 + k] - xp[9 + k])
+                            / PHI_DT_S
+                            / env.1.get(data, E_TEXT + k)
+                    }
+                    None => 0.0,
+                };
             }
         }
     }
@@ -1048,9 +1064,11 @@ const BIAS_NAMES: [[&str; MAX_LAYERS + 1]; 2] = [
     ],
 ];
 
-/// Indices of the mass and of f_ext in e (and in `norm.env`).
+/// Indices of the mass, the inertia, f_ext and τ_ext in e (and in `norm.env`).
 const E_MASS: usize = 0;
+const E_INERTIA: usize = 1;
 const E_FEXT: usize = 7;
+const E_TEXT: usize = 10;
 
 /// The residual force of paper eq. 8 on the nominal mass `m_nom` [N, world frame] over the step
 /// from `(x_prev, a_prev)` to the state `x` ([`PhiInput::PairsForce`]).

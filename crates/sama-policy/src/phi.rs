@@ -4,7 +4,8 @@
 //!
 //! ```text
 //! u_i = [(x − mean_obs[..12]) / std_obs[..12], (a − mean_act) / std_act]   (18 for 6 rotors)
-//!       (+ f̂_n, 3 entries, with `phi_input = pairs+force`: see [`PhiInput`])
+//!       (+ f̂_n, 3 entries, with `phi_input = pairs+force`, and α̂_n, 3 more, with
+//!       `pairs+force+alpha`: see [`PhiInput`])
 //! h_i = ReLU(W₂ ReLU(W₁ u_i + b₁) + b₂)                                     (32)  phi.mlp.{0,2}
 //! 3 × ReLU(Conv1d(32, 32, kernel 8, stride 4)) over i: 400 → 99 → 23 → 4       phi.conv.{0,2,4}
 //! ẑ = W_head flatten(…) + b_head                                 (128 → 8)   phi.head
@@ -46,8 +47,9 @@ pub const PHI_CONVS: usize = 3;
 pub const PHI_OUT_LEN: usize = 4;
 /// Width of the flattened convolution output.
 pub const PHI_FLAT: usize = PHI_CHANNELS * PHI_OUT_LEN;
-/// The largest per-step input (12 state entries, up to 20 rotors, 3 of the residual force).
-pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 3;
+/// The largest per-step input (12 state entries, up to 20 rotors, 3 of the residual force, 3 of
+/// the angular acceleration).
+pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 6;
 
 /// What a row of phi's history holds (metadata `phi_input` of the weights file; a file
 /// without it is `pairs`).
@@ -65,6 +67,17 @@ pub enum PhiInput {
     /// the pair alone shows them only as a drift of v over many steps. It is 0 in the rows
     /// without a previous pair (the start-of-episode fill and the first step). 12 + rotors + 3.
     PairsForce,
+    /// [`PhiInput::PairsForce`] and the angular acceleration over the same step, scaled to a
+    /// torque on the nominal inertia J̄ (paper eq. 8's rotational row),
+    ///
+    /// α̂_t = J̄ (ω_t − ω_{t−1}) / Δt, per body axis,
+    ///
+    /// normalized by the training half-width of τ_ext (`norm.env.std[10..13]`; J̄ is
+    /// `norm.env.mean[1..4]`). On the nominal vehicle it is τ_ext + τ_rotors(a_{t−1}) −
+    /// ω × J ω − c_dω ω: an external torque shows in it one step after it acts, and the rotors'
+    /// part is linear in the thrusts of the row (the same as a_{t−1} to one step), which phi's
+    /// first layer can take off. 0 where the force is 0. 12 + rotors + 6.
+    PairsForceAlpha,
 }
 
 impl PhiInput {
@@ -73,6 +86,7 @@ impl PhiInput {
         match self {
             PhiInput::Pairs => "pairs",
             PhiInput::PairsForce => "pairs+force",
+            PhiInput::PairsForceAlpha => "pairs+force+alpha",
         }
     }
 
@@ -81,6 +95,7 @@ impl PhiInput {
         match s {
             "pairs" => Some(PhiInput::Pairs),
             "pairs+force" => Some(PhiInput::PairsForce),
+            "pairs+force+alpha" => Some(PhiInput::PairsForceAlpha),
             _ => None,
         }
     }
@@ -90,6 +105,7 @@ impl PhiInput {
         match self {
             PhiInput::Pairs => crate::N_STATE + n_act,
             PhiInput::PairsForce => crate::N_STATE + n_act + 3,
+            PhiInput::PairsForceAlpha => crate::N_STATE + n_act + 6,
         }
     }
 }
