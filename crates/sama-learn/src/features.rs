@@ -62,12 +62,7 @@ pub(crate) mod phi_input_serde {
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<PhiInput, D::Error> {
-        super::deserialize_named(
-            d,
-            PhiInput::parse,
-            "phi_input",
-            "pairs+force, pairs+force+alpha or pairs",
-        )
+        super::deserialize_named(d, PhiInput::parse, "phi_input", PhiInput::NAMES)
     }
 }
 

@@ -638,7 +638,7 @@ impl PolicyWeights {
             Some(v) => PhiInput::parse(&v).ok_or_else(|| {
                 werr(
                     file,
-                    format!("metadata `phi_input` must be pairs, pairs+force or pairs+force+alpha, got `{v}`"),
+                    format!("metadata `phi_input` {}, got `{v}`", PhiInput::RULE),
                 )
             })?,
         };

@@ -641,10 +641,7 @@ impl Layout {
             "must be heading, heading-local, relative or absolute",
             "ref_frame",
         ))?;
-        let phi_input = PhiInput::parse(phi_input).ok_or(err(
-            "must be pairs, pairs+force or pairs+force+alpha",
-            "phi_input",
-        ))?;
+        let phi_input = PhiInput::parse(phi_input).ok_or(err(PhiInput::RULE, "phi_input"))?;
 
         // a tensor by name: its start in the data section, checked against `shape`
         let tensor = |name: &'static str, shape: &[usize]| -> Result<Option<F32s>, PolicyError> {
@@ -940,25 +937,21 @@ impl<B: AsRef<[u8]>> Policy<B> {
                 None => 0.0,
             };
         }
+        // the entries after the pair: 0 without a pair before this one
+        let pair = N_STATE + n_act;
+        u[pair..self.phi_input_len()].fill(0.0);
+        let Some((xp, ap)) = prev else { return };
         if self.layout.phi_input != PhiInput::Pairs {
-            let f = match prev {
-                Some((xp, ap)) => residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS)),
-                None => [0.0; 3],
-            };
+            let f = residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS));
             for k in 0..3 {
-                u[N_STATE + n_act + k] = f[k] / env.1.get(data, E_FEXT + k);
+                u[pair + k] = f[k] / env.1.get(data, E_FEXT + k);
             }
         }
         if self.layout.phi_input == PhiInput::PairsForceAlpha {
             for k in 0..3 {
-                u[N_STATE + n_act + 3 + k] = match prev {
-                    Some((xp, _)) => {
-                        env.0.get(data, E_INERTIA + k) * (x[9 + k] - xp[9 + k])
-                            / PHI_DT_S
-                            / env.1.get(data, E_TEXT + k)
-                    }
-                    None => 0.0,
-                };
+                u[pair + 3 + k] = env.0.get(data, E_INERTIA + k) * (x[9 + k] - xp[9 + k])
+                    / PHI_DT_S
+                    / env.1.get(data, E_TEXT + k);
             }
         }
     }

@@ -80,7 +80,19 @@ pub enum PhiInput {
     PairsForceAlpha,
 }
 
+/// The values [`PhiInput::parse`] reads, in the words of an error message.
+macro_rules! phi_input_names {
+    () => {
+        "pairs, pairs+force or pairs+force+alpha"
+    };
+}
+
 impl PhiInput {
+    /// The values [`PhiInput::parse`] reads, for error messages.
+    pub const NAMES: &'static str = phi_input_names!();
+    /// The rule a `phi_input` value breaks when it is none of them.
+    pub const RULE: &'static str = concat!("must be ", phi_input_names!());
+
     /// The metadata value.
     pub const fn as_str(self) -> &'static str {
         match self {
