@@ -10,13 +10,13 @@ use serde_json::json;
 
 use sama_control::{InputBox, LqrDesign, LqrWeights, RtmpcConfig, RtmpcDesign};
 use sama_eval::controllers::learned_controller;
-use sama_eval::{ControllerEval, EvalError, Prototype};
+use sama_eval::{EvalError, Prototype};
 use sama_learn::policy::latent_r2;
 use sama_learn::RunDir;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
-    run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, Scenario,
-    Trajectory, Vehicle, DT_S, N_LATENT,
+    run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, EpisodeSummary,
+    Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
 };
 
 use crate::output::{atomic_write, rows, rows_dyn};
@@ -123,10 +123,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         scenario: scenario.name.clone(),
         vehicle: vehicle.name().to_string(),
         seed: args.seed,
-        status: match s.end {
-            EpisodeEnd::Completed => "completed".into(),
-            EpisodeEnd::Diverged { reason, .. } => format!("diverged:{}", reason.as_str()),
-        },
+        status: status(&s.end),
         ape_m: s.ape_m,
         max_error_m: s.max_error_m,
         violations: s.violations,
@@ -451,6 +448,46 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// An episode's end as the JSON of `simulate` and `eval` spell it: `completed` or
+/// `diverged:<reason>`.
+fn status(end: &EpisodeEnd) -> String {
+    match end {
+        EpisodeEnd::Completed => "completed".into(),
+        EpisodeEnd::Diverged { reason, .. } => format!("diverged:{}", reason.as_str()),
+    }
+}
+
+/// The episodes of `seeds` that were not robust, as `eval` writes them: in JSON (seed, status,
+/// APE, violation steps) and as one line for the table.
+fn not_robust(seeds: &[u64], episodes: &[EpisodeSummary]) -> (Vec<serde_json::Value>, String) {
+    let bad: Vec<(u64, &EpisodeSummary)> = seeds
+        .iter()
+        .copied()
+        .zip(episodes)
+        .filter(|(_, e)| !e.is_robust())
+        .collect();
+    let json = bad
+        .iter()
+        .map(|(seed, e)| {
+            json!({"seed": seed, "status": status(&e.end), "ape_m": e.ape_m,
+                   "violations": e.violations})
+        })
+        .collect();
+    let line = bad
+        .iter()
+        .map(|(seed, e)| match e.end {
+            EpisodeEnd::Completed => format!("{seed} ({} steps outside X)", e.violations),
+            EpisodeEnd::Diverged { reason, .. } => format!(
+                "{seed} (diverged at {:.2} s: {})",
+                e.steps as f64 * DT_S,
+                reason.as_str()
+            ),
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    (json, line)
+}
+
 /// Arguments of `sama eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -521,10 +558,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         scenario: &scenario,
         trajectory: &trajectory,
     };
-    let mut results: Vec<ControllerEval> = Vec::new();
+    let mut results: Vec<serde_json::Value> = Vec::new();
     for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
-        let row = sama_eval::evaluate(name, proto, &setup, &seeds)?;
+        let (row, episodes) = sama_eval::evaluate_episodes(name, proto, &setup, &seeds)?;
         eprintln!(
             "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
             row.summary.ape_mean_m,
@@ -535,7 +572,13 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             args.episodes,
             start.elapsed().as_secs_f64()
         );
-        results.push(row);
+        let (bad, line) = not_robust(&seeds, &episodes);
+        if !bad.is_empty() {
+            eprintln!("{:>12}  not robust: seed {line}", "");
+        }
+        let mut value = serde_json::to_value(&row)?;
+        value["not_robust"] = bad.into();
+        results.push(value);
     }
     if args.json {
         println!(

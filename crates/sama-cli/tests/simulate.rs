@@ -224,3 +224,67 @@ fn a_user_csv_trajectory_and_a_quadrotor_fly() {
     assert_eq!(j["vehicle"], "quadrotor");
     assert!(j["ape_m"].as_f64().unwrap() < 0.1, "{j}");
 }
+
+/// `sama eval` names the realizations that were not robust, and they are the ones that
+/// `sama simulate --seed k` flies as not robust, with the same status, APE and violation steps.
+#[test]
+fn eval_names_the_episodes_that_were_not_robust() {
+    let dir = scratch("eval-not-robust");
+    // a downward force far beyond the rotors' 48 N wherever p_x <= 0: every episode diverges
+    let crush = dir.join("crush.toml");
+    std::fs::write(
+        &crush,
+        "name = \"crush\"\n[base]\nranges = \"train\"\nswitch_probability = 0.0\n\
+         initial = \"nominal\"\n[[regions]]\nnormal = [1.0, 0.0, 0.0]\noffset_m = 0.0\n\
+         set = { fext_z = -200.0 }\n",
+    )
+    .unwrap();
+    for (scenario, episodes) in [("test", 4), (crush.to_str().unwrap(), 2)] {
+        let n = episodes.to_string();
+        let args = [
+            "eval",
+            "--controllers",
+            "lqr",
+            "--scenario",
+            scenario,
+            "--episodes",
+            &n,
+            "--json",
+        ];
+        let out = sama(&args);
+        let ev = json(&out);
+        let table = String::from_utf8_lossy(&out.stderr).to_string();
+        let listed = ev["results"][0]["not_robust"].as_array().unwrap().clone();
+        let mut expected = Vec::new();
+        for seed in 0..episodes {
+            let s = json(&sama(&[
+                "simulate",
+                "--controller",
+                "lqr",
+                "--scenario",
+                scenario,
+                "--seed",
+                &seed.to_string(),
+                "--json",
+            ]));
+            if s["status"] != "completed" || s["violations"] != 0 {
+                expected.push(serde_json::json!({"seed": seed, "status": s["status"],
+                    "ape_m": s["ape_m"], "violations": s["violations"]}));
+            }
+        }
+        assert!(!expected.is_empty(), "{scenario}: every episode robust");
+        assert_eq!(listed, expected, "{scenario}");
+        let robust = ev["results"][0]["robustness"].as_f64().unwrap();
+        let share = 1.0 - expected.len() as f64 / episodes as f64;
+        assert!((robust - share).abs() < 1e-12, "{robust} against {share}");
+        assert!(table.contains("not robust: seed "), "{table}");
+        if scenario == "test" {
+            assert!(table.contains("steps outside X"), "{table}");
+        } else {
+            assert!(table.contains("diverged at "), "{table}");
+            assert!(listed
+                .iter()
+                .all(|e| e["status"].as_str().unwrap().starts_with("diverged:")));
+        }
+    }
+}

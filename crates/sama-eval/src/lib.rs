@@ -20,5 +20,7 @@ pub mod train;
 pub use controllers::{Prototype, CONTROLLER_NAMES};
 pub use error::EvalError;
 pub use experiments::{reproduce, ReproduceConfig, ReproduceDir, Results, Step, Timing};
-pub use metrics::{evaluate, fly_recorded, time_actions, ActionTiming, ControllerEval};
+pub use metrics::{
+    evaluate, evaluate_episodes, fly_recorded, time_actions, ActionTiming, ControllerEval,
+};
 pub use report::{write_report, Checks, ResultsFile};

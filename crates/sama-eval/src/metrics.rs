@@ -5,11 +5,11 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use sama_learn::phase2::evaluate_sama;
+use sama_learn::phase2::evaluate_sama_episodes;
 use sama_learn::{CollectSetup, EvalSummary};
 use sama_sim::{
-    run_episode, Controller, ControllerStats, Environment, Episode, EpisodeConfig, Observation,
-    RotorThrusts,
+    run_episode, Controller, ControllerStats, Environment, Episode, EpisodeConfig, EpisodeSummary,
+    Observation, RotorThrusts,
 };
 
 use crate::controllers::Prototype;
@@ -41,29 +41,42 @@ pub fn evaluate(
     setup: &CollectSetup,
     seeds: &[u64],
 ) -> Result<ControllerEval, EvalError> {
-    let (eval, r2) = match proto {
+    Ok(evaluate_episodes(name, proto, setup, seeds)?.0)
+}
+
+/// [`evaluate`], and each episode's summary in the order of `seeds` (which realizations were
+/// not robust, for `sama eval`).
+pub fn evaluate_episodes(
+    name: &str,
+    proto: &Prototype,
+    setup: &CollectSetup,
+    seeds: &[u64],
+) -> Result<(ControllerEval, Vec<EpisodeSummary>), EvalError> {
+    let (episodes, r2) = match proto {
         Prototype::Sama(c) => {
-            let s = evaluate_sama(setup, setup.scenario, c.policy().bytes(), seeds)?;
-            (s.eval, Some((s.latent_r2, s.latent_r2_per_dim)))
+            let (s, episodes) =
+                evaluate_sama_episodes(setup, setup.scenario, c.policy().bytes(), seeds)?;
+            (episodes, Some((s.latent_r2, s.latent_r2_per_dim)))
         }
         _ => {
             let make = || proto.make();
-            let s = sama_learn::evaluate(
+            let episodes = sama_learn::evaluate_episodes(
                 setup.vehicle,
                 setup.scenario,
                 setup.trajectory,
                 &make,
                 seeds,
             );
-            (s, None)
+            (episodes, None)
         }
     };
-    Ok(ControllerEval {
+    let row = ControllerEval {
         controller: name.to_string(),
-        summary: eval,
+        summary: EvalSummary::from_episodes(&episodes),
         latent_r2: r2.map(|r| r.0),
         latent_r2_per_dim: r2.map(|r| r.1),
-    })
+    };
+    Ok((row, episodes))
 }
 
 /// The time per action of one controller over one episode (a row of `sama bench`, paper

@@ -277,10 +277,7 @@ impl EvalSummary {
             .map(|s| (s.ape_m - mean).powi(2))
             .sum::<f64>()
             / n;
-        let robust = summaries
-            .iter()
-            .filter(|s| s.end == EpisodeEnd::Completed && s.violations == 0)
-            .count();
+        let robust = summaries.iter().filter(|s| s.is_robust()).count();
         EvalSummary {
             episodes: summaries.len(),
             ape_mean_m: mean,
@@ -302,17 +299,29 @@ pub fn evaluate(
     make: &(dyn Fn() -> Box<dyn Controller> + Sync),
     seeds: &[u64],
 ) -> EvalSummary {
+    EvalSummary::from_episodes(&evaluate_episodes(
+        vehicle, scenario, trajectory, make, seeds,
+    ))
+}
+
+/// [`evaluate`]'s episodes, one summary per seed in the order of `seeds`.
+pub fn evaluate_episodes(
+    vehicle: &Vehicle,
+    scenario: &Scenario,
+    trajectory: &Trajectory,
+    make: &(dyn Fn() -> Box<dyn Controller> + Sync),
+    seeds: &[u64],
+) -> Vec<EpisodeSummary> {
     let config = EpisodeConfig {
         record: false,
         ..Default::default()
     };
-    let summaries: Vec<EpisodeSummary> = seeds
+    seeds
         .par_iter()
         .map(|s| {
             let mut env = Environment::new(scenario, vehicle, *s);
             let mut c = make();
             run_episode(vehicle, &mut env, trajectory, c.as_mut(), &config).summary
         })
-        .collect();
-    EvalSummary::from_episodes(&summaries)
+        .collect()
 }

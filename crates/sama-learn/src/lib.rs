@@ -20,7 +20,7 @@ pub mod policy;
 pub mod run;
 pub mod weights;
 
-pub use collect::{evaluate, CollectSetup, EvalSummary};
+pub use collect::{evaluate, evaluate_episodes, CollectSetup, EvalSummary};
 pub use phase1::{
     run_phase1, Checkpoint, CheckpointStore, IterationMetrics, LearnError, MemoryStore, Method,
     Phase1Config, Progress, Quiet,

@@ -684,14 +684,19 @@ pub fn evaluate_sama(
     bytes: &Arc<[u8]>,
     seeds: &[u64],
 ) -> Result<AdaptationSummary, LearnError> {
-    Ok(summarize(&rollouts(
-        setup,
-        scenario,
-        bytes,
-        seeds,
-        Record::default(),
-        &|| {},
-    )?))
+    Ok(evaluate_sama_episodes(setup, scenario, bytes, seeds)?.0)
+}
+
+/// [`evaluate_sama`], and each episode's summary in the order of `seeds`.
+pub fn evaluate_sama_episodes(
+    setup: &CollectSetup,
+    scenario: &Scenario,
+    bytes: &Arc<[u8]>,
+    seeds: &[u64],
+) -> Result<(AdaptationSummary, Vec<EpisodeSummary>), LearnError> {
+    let results = rollouts(setup, scenario, bytes, seeds, Record::default(), &|| {})?;
+    let episodes = results.iter().map(|r| r.summary).collect();
+    Ok((summarize(&results), episodes))
 }
 
 /// The state after a finished Phase-2 iteration.

@@ -134,6 +134,14 @@ pub struct EpisodeSummary {
     pub solver_failures: usize,
 }
 
+impl EpisodeSummary {
+    /// Robust: it ran for the whole duration and never left the state constraint set X
+    /// (docs/reproduce.md, "Tolerances of robustness").
+    pub fn is_robust(&self) -> bool {
+        self.end == EpisodeEnd::Completed && self.violations == 0
+    }
+}
+
 /// The result of [`run_episode`].
 #[derive(Debug, Clone)]
 pub struct Episode {
