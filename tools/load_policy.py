@@ -9,7 +9,9 @@ ReLU), phi.conv (3 × Conv1d(32, 32, 8, stride 4) with ReLU) and phi.head (Linea
 normalizations come along as plain tensors. A file with metadata `phi_input = pairs+force`
 adds to each history row the residual force of paper eq. 8 on the nominal mass (see
 `sama_policy::PhiInput`), which `estimate` computes from consecutive rows; `pairs+force+alpha`
-adds the angular acceleration on the nominal inertia after it. With CHECK.json (from
+adds the angular acceleration on the nominal inertia after it. A file with phi.skip (`[phase2]
+phi_skip = true`) adds to ẑ a linear map of the mean residual force of the newest 8 rows
+(`sama_policy::PHI_SKIP_ROWS`). With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
 
@@ -63,6 +65,7 @@ class Phi(nn.Module):
     def __init__(self, tensors):
         super().__init__()
         c, d = tensors["phi.mlp.0.weight"].shape
+        self.force_at = 12 + tensors["norm.act.mean"].shape[0]  # f̂ after the state and thrusts
         n_latent = tensors["phi.head.weight"].shape[0]
         self.mlp = nn.Sequential(nn.Linear(d, c), nn.ReLU(), nn.Linear(c, c), nn.ReLU())
         self.conv = nn.Sequential(
@@ -71,11 +74,17 @@ class Phi(nn.Module):
             nn.Conv1d(c, c, 8, stride=4), nn.ReLU(),
         )
         self.head = nn.Linear(4 * c, n_latent)
+        # the linear skip path: the newest 8 rows' residual force, averaged → ẑ
+        self.skip = nn.Linear(3, n_latent) if "phi.skip.weight" in tensors else None
         self.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("phi.")})
 
     def forward(self, u):
         h = self.mlp(u).transpose(1, 2)
-        return self.head(self.conv(h).flatten(1))
+        z = self.head(self.conv(h).flatten(1))
+        if self.skip is not None:
+            f = u[:, :8, self.force_at:self.force_at + 3]
+            z = z + self.skip(f.mean(dim=1))
+        return z
 
 
 class SamaPolicy(nn.Module):

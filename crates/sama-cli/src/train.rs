@@ -224,8 +224,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             ),
         };
         eprintln!(
-            "then Phase 2: phi (history rows: {}) from {} × {} rollouts in `{}`, {frozen}",
+            "then Phase 2: phi (history rows: {}{}) from {} × {} rollouts in `{}`, {frozen}",
             p2.phi_input.as_str(),
+            if p2.phi_skip {
+                ", linear skip path"
+            } else {
+                ""
+            },
             p2.iterations,
             p2.rollouts_per_iteration,
             scenario.name

@@ -21,7 +21,7 @@ fn weights(n_latent: usize) -> PolicyWeights {
     };
     let mut w = PolicyWeights::init(&arch, RefFrame::Heading, "bench", &mut rng);
     if n_latent > 0 {
-        w.phi = Some(PhiWeights::init(18, n_latent, &mut rng));
+        w.phi = Some(PhiWeights::init(18, n_latent, None, &mut rng));
     }
     w
 }

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 fn main() {
     let mut rng = sama_sim::process::seeded_rng(0, 0);
-    let w = PhiWeights::init(18, 8, &mut rng);
+    let w = PhiWeights::init(18, 8, None, &mut rng);
     let d = 18;
     let mut mk = |n: usize| -> Vec<f32> {
         (0..n)

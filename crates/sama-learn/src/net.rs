@@ -216,7 +216,7 @@ use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;
 use sama_policy::{PHI_HISTORY, PHI_KERNEL, PHI_OUT_LEN, PHI_STRIDE};
 
-use crate::weights::{Conv1d, PhiWeights};
+use crate::weights::{Conv1d, PhiSkip, PhiWeights};
 
 /// Rows of the history that phi's convolutions read (0…339 of the 400, newest first): a chunk
 /// of `b` consecutive windows needs `b + PHI_SPAN − 1` rows.
@@ -237,6 +237,10 @@ pub struct PhiNet {
     conv_w: Vec<Param<Tensor<3>>>,
     conv_b: Vec<Param<Tensor<1>>>,
     head: Linear,
+    /// The linear skip path ([`sama_policy::PHI_SKIP_ROWS`]), if phi has one.
+    skip: Option<Linear>,
+    /// Where the residual force f̂_n is in a row (read by the skip path).
+    skip_at: usize,
 }
 
 const PHI_ID: u64 = 1000;
@@ -263,6 +267,8 @@ impl PhiNet {
             conv_w,
             conv_b,
             head: to_linear(&w.head, PHI_ID / 2 + 20, device),
+            skip: (w.skip.as_ref()).map(|s| to_linear(&s.map, PHI_ID / 2 + 30, device)),
+            skip_at: w.skip.as_ref().map_or(0, |s| s.at),
         }
     }
 
@@ -285,7 +291,25 @@ impl PhiNet {
             mlp: self.mlp.iter().map(to_dense).collect(),
             conv,
             head: to_dense(&self.head),
+            skip: self.skip.as_ref().map(|l| PhiSkip {
+                at: self.skip_at,
+                map: to_dense(l),
+            }),
         }
+    }
+
+    /// The skip path's input for `b` windows starting at rows 0…b−1 of `rows` `[n, len, d]`
+    /// (newest first): the mean of each window's newest [`sama_policy::PHI_SKIP_ROWS`] residual
+    /// forces f̂_n, as `[n · b, 3]`.
+    fn skip_input(&self, rows: &Tensor<3>, b: usize) -> Tensor<2> {
+        let n = rows.dims()[0];
+        let f = rows.clone().narrow(2, self.skip_at, 3);
+        let mut sum = f.clone().narrow(1, 0, b);
+        for j in 1..sama_policy::PHI_SKIP_ROWS {
+            sum = sum + f.clone().narrow(1, j, b);
+        }
+        sum.div_scalar(sama_policy::PHI_SKIP_ROWS as f32)
+            .reshape([n * b, 3])
     }
 
     /// Per-step features h = ReLU(W₂ ReLU(W₁ u + b₁) + b₂) of `u` `[n, len, 18]`, as
@@ -315,13 +339,21 @@ impl PhiNet {
     /// ẑ for whole windows `[b, 400, 18]` (newest row first): the paper's network, exactly as
     /// PyTorch computes it. Used to check [`PhiNet::forward_chunks`] and `sama-policy`.
     pub fn forward_windows(&self, windows: Tensor<3>) -> Tensor<2> {
+        let skip = self
+            .skip
+            .as_ref()
+            .map(|s| s.forward(self.skip_input(&windows, 1)));
         // channels first for burn's conv1d
         let mut x = self.project(windows).swap_dims(1, 2);
         for l in 0..self.conv_w.len() {
             x = self.conv_window(l, x);
         }
         let [b, c, len] = x.dims();
-        self.head.forward(x.reshape([b, c * len]))
+        let z = self.head.forward(x.reshape([b, c * len]));
+        match skip {
+            None => z,
+            Some(s) => z + s,
+        }
     }
 
     /// ẑ for every window of `n` chunks: `rows` `[n, b + PHI_SPAN − 1, 18]` holds, per chunk, the
@@ -336,6 +368,10 @@ impl PhiNet {
     pub fn forward_chunks(&self, rows: Tensor<3>) -> Tensor<2> {
         let [n, len, _] = rows.dims();
         let b = len + 1 - PHI_SPAN;
+        let skip = self
+            .skip
+            .as_ref()
+            .map(|s| s.forward(self.skip_input(&rows, b)));
         let mut x = self.project(rows);
         let mut dil = 1;
         for l in 0..self.conv_w.len() {
@@ -349,7 +385,11 @@ impl PhiNet {
             .collect();
         let flat = Tensor::stack::<4>(taps, 3) // [n, b, c, 4]
             .reshape([n * b, c * PHI_OUT_LEN]);
-        self.head.forward(flat)
+        let z = self.head.forward(flat);
+        match skip {
+            None => z,
+            Some(s) => z + s,
+        }
     }
 
     /// Convolution l with stride 1 and dilation `dil` on channels-last `x` `[n, len, c]`, as
@@ -494,6 +534,8 @@ impl PhiTrainer {
             conv_w: Vec::new(),
             conv_b: Vec::new(),
             head: self.net.head.clone(),
+            skip: None,
+            skip_at: 0,
         };
         let net = std::mem::replace(&mut self.net, empty);
         self.net = self.optim.step(self.lr, net, grads);

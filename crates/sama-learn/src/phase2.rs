@@ -73,6 +73,10 @@ pub struct Phase2Config {
     /// config without the key, from before session 10, was trained with).
     #[serde(with = "crate::features::phi_input_serde")]
     pub phi_input: PhiInput,
+    /// Whether phi has a linear skip path from the mean residual force of its newest 8 rows to
+    /// ẑ (our addition; false, the default, is the paper's phi; needs `phi_input` with the
+    /// force; [`sama_policy::PHI_SKIP_ROWS`], docs/adaptation.md session 27).
+    pub phi_skip: bool,
     /// Phase 2's loss: `pi-sensitivity` (default since session 16: (ẑ − z)ᵀ M (ẑ − z) with
     /// M = ½ (I + M̂), M̂ = E[Jᵀ J] for J = ∂pi/∂z [N per unit of z] on the steps of iteration
     /// 0's rollouts scaled to trace 8; [`Sensitivity::metric`], docs/adaptation.md) or `mse`
@@ -140,6 +144,7 @@ impl Default for Phase2Config {
             learning_rate_final: Some(1e-4),
             eval_episodes: 10,
             phi_input: PhiInput::PairsForceAlpha,
+            phi_skip: false,
             loss: Phase2Loss::PiSensitivity,
             finetune_iterations: 6,
             finetune_epochs: 10,
@@ -200,6 +205,15 @@ impl Phase2Config {
                 "the action loss reads the fine-tuning's expert labels: set \
                  phase2.finetune_iterations above 0 and phase2.iterations above 1 (iteration 0 \
                  never fine-tunes), or the weight to 0"
+                    .to_string(),
+            ));
+        }
+        if self.phi_skip && self.phi_input == PhiInput::Pairs {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase2.phi_skip",
+                "the skip path reads the residual force: set phase2.phi_input to \
+                 \"pairs+force+alpha\" or \"pairs+force\", or phi_skip to false"
                     .to_string(),
             ));
         }
@@ -813,6 +827,17 @@ pub fn run_phase2(
                     ),
                 });
             }
+            if phi.skip.is_some() != cfg.phi_skip {
+                return Err(LearnError::File {
+                    file: "phase-2 checkpoint".into(),
+                    rule: format!(
+                        "phi_skip: the checkpoint was trained with phi_skip = {}, the config asks \
+                         for {} (set [phase2] phi_skip back, or train Phase 2 afresh)",
+                        phi.skip.is_some(),
+                        cfg.phi_skip
+                    ),
+                });
+            }
             if cp.metric.is_some() != (cfg.loss == Phase2Loss::PiSensitivity) {
                 return Err(LearnError::File {
                     file: "phase-2 checkpoint".into(),
@@ -860,7 +885,8 @@ pub fn run_phase2(
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
             let input = cfg.phi_input;
             let row_len = input.row_len(n_act);
-            let phi = PhiWeights::init(row_len, n_latent, &mut rng);
+            let skip_at = cfg.phi_skip.then_some(sama_policy::N_STATE + n_act);
+            let phi = PhiWeights::init(row_len, n_latent, skip_at, &mut rng);
             let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
             let mut w = base.clone();
             w.phi = Some(phi);

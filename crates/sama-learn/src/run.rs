@@ -656,7 +656,7 @@ mod tests {
             mu_hidden: 8,
         };
         let mut weights = PolicyWeights::init(&arch, RefFrame::Heading, "sama-100-ft", &mut rng);
-        let phi = PhiWeights::init(18, 8, &mut rng);
+        let phi = PhiWeights::init(18, 8, None, &mut rng);
         let optimizer = crate::net::PhiTrainer::new(&phi, 1e-3, None)
             .unwrap()
             .optimizer_bytes()

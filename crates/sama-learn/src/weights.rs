@@ -15,6 +15,8 @@
 //! phi.mlp.0, phi.mlp.2          Linear(18, 32), ReLU, Linear(32, 32), ReLU   (after Phase 2)
 //! phi.conv.0, .2, .4            Conv1d(32, 32, 8, stride 4), ReLU after each
 //! phi.head                      Linear(128, 8)
+//! phi.skip                      Linear(3, 8) on the mean of the newest 8 rows' residual force,
+//!                               added to ẑ (`[phase2] phi_skip`)
 //! ```
 //!
 //! phi reads a history `[400, 12 + rotors]`, newest row first, each row (x, a) normalized with
@@ -170,19 +172,53 @@ pub struct PhiWeights {
     pub conv: Vec<Conv1d>,
     /// `phi.head`: 128 → latent.
     pub head: Dense,
+    /// `phi.skip`: the linear skip path from the mean residual force of the newest
+    /// [`sama_policy::PHI_SKIP_ROWS`] rows to the latent, added to the head's ẑ (our addition,
+    /// `[phase2] phi_skip`); None: the paper's phi.
+    pub skip: Option<PhiSkip>,
+}
+
+/// phi's linear skip path ([`PhiWeights::skip`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhiSkip {
+    /// Where the residual force f̂_n starts in a history row (12 + rotors).
+    pub at: usize,
+    /// `phi.skip`: 3 → latent.
+    pub map: Dense,
 }
 
 impl PhiWeights {
     /// The paper's architecture for history rows of `row_len` entries
-    /// ([`PhiInput::row_len`]) and latent `n_latent`, PyTorch's default initialization.
-    pub fn init(row_len: usize, n_latent: usize, rng: &mut impl RngCore) -> Self {
+    /// ([`PhiInput::row_len`]) and latent `n_latent`, PyTorch's default initialization; with
+    /// `skip_at` (where f̂_n is in a row), the linear skip path too, at zero (phi starts as the
+    /// paper's).
+    pub fn init(
+        row_len: usize,
+        n_latent: usize,
+        skip_at: Option<usize>,
+        rng: &mut impl RngCore,
+    ) -> Self {
         use sama_policy::{PHI_CHANNELS as C, PHI_CONVS, PHI_FLAT, PHI_KERNEL, PHI_STRIDE};
         let mlp = vec![Dense::init(row_len, C, rng), Dense::init(C, C, rng)];
         let conv = (0..PHI_CONVS)
             .map(|_| Conv1d::init(C, C, PHI_KERNEL, PHI_STRIDE, rng))
             .collect();
         let head = Dense::init(PHI_FLAT, n_latent, rng);
-        PhiWeights { mlp, conv, head }
+        let skip = skip_at.map(|at| PhiSkip {
+            at,
+            map: Dense {
+                n_in: 3,
+                n_out: n_latent,
+                weight: vec![0.0; 3 * n_latent],
+                bias: vec![0.0; n_latent],
+            },
+        });
+        PhiWeights {
+            mlp,
+            conv,
+            head,
+            skip,
+        }
     }
 }
 
@@ -436,6 +472,10 @@ impl PolicyWeights {
             let h = &phi.head;
             push("phi.head.weight".into(), vec![h.n_out, h.n_in], &h.weight);
             push("phi.head.bias".into(), vec![h.n_out], &h.bias);
+            if let Some(PhiSkip { map: k, .. }) = &phi.skip {
+                push("phi.skip.weight".into(), vec![k.n_out, k.n_in], &k.weight);
+                push("phi.skip.bias".into(), vec![k.n_out], &k.bias);
+            }
         }
         for (name, n) in [
             ("obs", &self.obs_norm),
@@ -630,6 +670,13 @@ impl PolicyWeights {
                         conv("phi.conv.4")?,
                     ],
                     head: dense("phi.head")?,
+                    skip: match st.tensor("phi.skip.weight") {
+                        Err(_) => None,
+                        Ok(_) => Some(PhiSkip {
+                            at: sama_policy::N_STATE + pi.n_out(),
+                            map: dense("phi.skip")?,
+                        }),
+                    },
                 })
             }
         };

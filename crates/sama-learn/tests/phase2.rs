@@ -66,6 +66,7 @@ fn rollouts_fly_sama_and_parallel_equals_serial() {
     weights.phi = Some(sama_learn::weights::PhiWeights::init(
         18,
         8,
+        None,
         &mut sama_sim::process::seeded_rng(1, 2),
     ));
     let bytes: Arc<[u8]> = weights.to_safetensors().into();
@@ -309,8 +310,57 @@ fn pi_sensitivity_loss_has_a_metric_and_is_not_the_mse() {
 }
 
 #[test]
+fn the_skip_path_is_trained_resumes_to_the_same_weights_and_is_refused_elsewhere() {
+    let w = world();
+    let setup = w.setup();
+    let base = base(&w);
+    let cfg = Phase2Config {
+        phi_skip: true,
+        ..small()
+    };
+    let straight = uninterrupted(&w, &cfg, &base);
+    let phi = straight.weights.phi.as_ref().expect("phi");
+    // zero at init, moved by training; flown (the file reads back with it)
+    let skip = phi.skip.as_ref().expect("skip");
+    assert_eq!(skip.at, 12 + 6);
+    assert!(skip.map.weight.iter().any(|v| *v != 0.0), "{skip:?}");
+    let policy = sama_policy::Policy::from_bytes(straight.weights.to_safetensors()).unwrap();
+    assert!(policy.has_phi_skip());
+    let plain = uninterrupted(&w, &small(), &base);
+    assert_ne!(plain.metrics[1].loss, straight.metrics[1].loss);
+
+    let mut store = MemoryStore::default();
+    let err = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &stop_in(1)).unwrap_err();
+    assert!(matches!(err, sama_learn::LearnError::Interrupted));
+    // the checkpoint's phi has the path: a config without it is refused, and named
+    let err = phase2(&setup, &small(), &base, &w.scenario, &mut store, &Quiet).unwrap_err();
+    assert!(err.to_string().contains("phi_skip"), "{err}");
+    let resumed = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &Quiet).unwrap();
+    assert!(
+        resumed.weights.to_safetensors() == straight.weights.to_safetensors(),
+        "resumed phi differs"
+    );
+
+    // the path reads the residual force: rows without it are a config error
+    let pairs = Phase2Config {
+        phi_input: sama_policy::PhiInput::Pairs,
+        ..cfg.clone()
+    };
+    let err = pairs.validate("c.toml").unwrap_err().to_string();
+    assert!(
+        err.contains("c.toml") && err.contains("phase2.phi_skip") && err.contains("phi_input"),
+        "{err}"
+    );
+}
+
+#[test]
 fn metric_loss_is_the_mse_weighted_by_m() {
-    let w = sama_learn::weights::PhiWeights::init(18, 8, &mut sama_sim::process::seeded_rng(4, 4));
+    let w = sama_learn::weights::PhiWeights::init(
+        18,
+        8,
+        None,
+        &mut sama_sim::process::seeded_rng(4, 4),
+    );
     let (n, b, d) = (2, 4, 18);
     let rows: Vec<f32> = (0..n * (b + PHI_SPAN - 1) * d)
         .map(|i| ((i * 37 % 101) as f32 / 101.0) - 0.5)

@@ -20,10 +20,10 @@ const INPUTS: [PhiInput; 3] = [
     PhiInput::PairsForceAlpha,
 ];
 
-/// A policy with phi reading rows of `input` and non-trivial normalizations, and a random
-/// episode of (x, a): x a random walk (as a flight's states are close from step to step), a
-/// anywhere in the thrust range.
-fn setup(input: PhiInput) -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
+/// A policy with phi reading rows of `input` (with the linear skip path at random weights if
+/// `skip`) and non-trivial normalizations, and a random episode of (x, a): x a random walk (as
+/// a flight's states are close from step to step), a anywhere in the thrust range.
+fn setup(input: PhiInput, skip: bool) -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_ACT]>) {
     let mut rng = seeded_rng(7, 1);
     let arch = Architecture {
         n_act: N_ACT,
@@ -47,7 +47,16 @@ fn setup(input: PhiInput) -> (PolicyWeights, Vec<[f32; N_STATE]>, Vec<[f32; N_AC
     // J̄ [kg m²] and the half-width of τ_ext [N m], as the hexacopter's ranges give them
     w.env_norm.mean[1..4].copy_from_slice(&[0.012, 0.012, 0.021]);
     w.env_norm.std[10..13].copy_from_slice(&[0.42, 0.42, 0.042]);
-    w.phi = Some(PhiWeights::init(input.row_len(N_ACT), 8, &mut rng));
+    let skip_at = skip.then_some(N_STATE + N_ACT);
+    let mut phi = PhiWeights::init(input.row_len(N_ACT), 8, skip_at, &mut rng);
+    if let Some(k) = phi.skip.as_mut().map(|s| &mut s.map) {
+        // zero at init: random here, so that the path shows in every output
+        k.weight
+            .iter_mut()
+            .chain(k.bias.iter_mut())
+            .for_each(|v| *v = uniform(&mut rng, -0.5, 0.5) as f32);
+    }
+    w.phi = Some(phi);
     w.phi_input = input;
     let mut xs = Vec::new();
     let mut acts = Vec::new();
@@ -95,14 +104,19 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 #[test]
 fn incremental_phi_equals_burn_on_whole_windows_and_chunks() {
     for input in INPUTS {
-        incremental_equals_burn(input);
+        incremental_equals_burn(input, false);
+    }
+    // the skip path reads the residual force
+    for input in [PhiInput::PairsForce, PhiInput::PairsForceAlpha] {
+        incremental_equals_burn(input, true);
     }
 }
 
-fn incremental_equals_burn(input: PhiInput) {
-    let (w, xs, acts) = setup(input);
+fn incremental_equals_burn(input: PhiInput, skip: bool) {
+    let (w, xs, acts) = setup(input, skip);
     let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
     assert!(policy.has_phi());
+    assert_eq!(policy.has_phi_skip(), skip);
     assert_eq!(policy.phi_input_kind(), input);
     let d = policy.phi_input_len();
     assert_eq!(d, input.row_len(N_ACT));
@@ -186,14 +200,44 @@ fn incremental_equals_burn(input: PhiInput) {
 
 #[test]
 fn phi_round_trips_and_bad_phi_is_refused() {
-    for input in INPUTS {
-        let (w, _, _) = setup(input);
-        let bytes = w.to_safetensors();
-        let back = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect("reads");
-        assert_eq!(back, w);
-        assert_eq!(back.to_safetensors(), bytes);
+    for (input, skip) in INPUTS.map(|i| (i, false)).into_iter().chain([
+        (PhiInput::PairsForce, true),
+        (PhiInput::PairsForceAlpha, true),
+    ]) {
+        {
+            let (w, _, _) = setup(input, skip);
+            let bytes = w.to_safetensors();
+            let back =
+                PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect("reads");
+            assert_eq!(back, w);
+            assert_eq!(back.to_safetensors(), bytes);
+        }
     }
-    let (w, _, _) = setup(PhiInput::Pairs);
+    // a skip path that reads more than the residual force: refused, named
+    let (mut w, _, _) = setup(PhiInput::PairsForce, true);
+    let k = &mut w
+        .phi
+        .as_mut()
+        .and_then(|p| p.skip.as_mut())
+        .expect("skip")
+        .map;
+    k.n_in += N_STATE;
+    k.weight = vec![0.1; k.n_in * k.n_out];
+    let err = Policy::from_bytes(w.to_safetensors()).expect_err("refused");
+    assert_eq!(err.name, "phi.skip.weight", "{err:?}");
+    assert!(
+        err.rule.contains("3 entries of the residual force"),
+        "{err:?}"
+    );
+    // and on rows without the force
+    let (mut w, _, _) = setup(PhiInput::PairsForce, true);
+    w.phi_input = PhiInput::Pairs;
+    w.phi.as_mut().expect("phi").mlp[0] =
+        setup(PhiInput::Pairs, false).0.phi.expect("phi").mlp[0].clone();
+    let err = Policy::from_bytes(w.to_safetensors()).expect_err("refused");
+    assert_eq!(err.name, "phi.skip.weight", "{err:?}");
+    assert!(err.rule.contains("residual force"), "{err:?}");
+    let (w, _, _) = setup(PhiInput::Pairs, false);
     // rows of the other kind than phi.mlp.0 takes: refused, named
     let mut other = w.clone();
     other.phi_input = PhiInput::PairsForce;
@@ -263,7 +307,7 @@ fn one_step(
 fn residual_force_is_the_external_force_over_a_simulator_step() {
     use nalgebra::Vector3;
     use sama_sim::{Vehicle, DT_S, GRAVITY};
-    let (w, _, _) = setup(PhiInput::PairsForce);
+    let (w, _, _) = setup(PhiInput::PairsForce, false);
     let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
     let d = policy.phi_input_len();
     let vehicle = Vehicle::hexacopter();
@@ -299,7 +343,7 @@ fn residual_force_is_the_external_force_over_a_simulator_step() {
 fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
     use nalgebra::Vector3;
     use sama_sim::Vehicle;
-    let (mut w, _, _) = setup(PhiInput::PairsForceAlpha);
+    let (mut w, _, _) = setup(PhiInput::PairsForceAlpha, false);
     let vehicle = Vehicle::hexacopter();
     let mut e = vehicle.nominal_params();
     w.env_norm.mean[1..4].copy_from_slice(&[e.jx as f32, e.jy as f32, e.jz as f32]);
@@ -310,7 +354,7 @@ fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
     let (s, next, u) = one_step(&policy, &e, Vector3::new(0.8, -0.5, 1.5));
     let mut only_force = w.clone();
     only_force.phi_input = PhiInput::PairsForce;
-    only_force.phi = Some(PhiWeights::init(d - 3, 8, &mut seeded_rng(1, 1)));
+    only_force.phi = Some(PhiWeights::init(d - 3, 8, None, &mut seeded_rng(1, 1)));
     let force = Policy::from_bytes(only_force.to_safetensors()).expect("valid policy");
     assert_eq!(
         &u[..d - 3],
@@ -333,7 +377,7 @@ fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
 /// An unknown `phi_input` in the metadata is refused by both readers, naming the key.
 #[test]
 fn unknown_phi_input_is_refused() {
-    let (w, _, _) = setup(PhiInput::PairsForce);
+    let (w, _, _) = setup(PhiInput::PairsForce, false);
     let mut bytes = w.to_safetensors();
     let at = bytes
         .windows(13)

@@ -831,10 +831,38 @@ impl Layout {
                         b: tensor(bn, &[n_out])?.ok_or(err("is missing", bn))?,
                     };
                 }
+                // the linear skip path (`[phase2] phi_skip`): f̂_n → ẑ
+                let skip = match tensor(PHI_SKIP_NAMES.0, &[n_latent, 3]).map_err(|e| {
+                    if e.rule == "has the wrong shape" {
+                        PolicyError {
+                            rule: "has the wrong shape (phi.skip maps the 3 entries of the residual force to the latent)",
+                            ..e
+                        }
+                    } else {
+                        e
+                    }
+                })? {
+                    None => None,
+                    Some(_) if phi_input == PhiInput::Pairs => {
+                        return Err(err(
+                            "needs rows with the residual force (phi_input pairs+force or pairs+force+alpha)",
+                            PHI_SKIP_NAMES.0,
+                        ))
+                    }
+                    Some(w) => Some(Dense {
+                        n_in: 3,
+                        n_out: n_latent,
+                        w,
+                        b: tensor(PHI_SKIP_NAMES.1, &[n_latent])?
+                            .ok_or(err("is missing", PHI_SKIP_NAMES.1))?,
+                    }),
+                };
                 Some(PhiLayout {
                     mlp: [d[0], d[1]],
                     conv: [d[2], d[3], d[4]],
                     head: d[5],
+                    skip,
+                    force_at: N_STATE + n_act,
                 })
             }
         };
@@ -899,6 +927,11 @@ impl<B: AsRef<[u8]>> Policy<B> {
     /// Whether the file holds the adaptation module phi (after Phase 2).
     pub fn has_phi(&self) -> bool {
         self.layout.phi.is_some()
+    }
+
+    /// Whether phi has the linear skip path `phi.skip` from the residual force ([`crate::PHI_SKIP_ROWS`]).
+    pub fn has_phi_skip(&self) -> bool {
+        self.layout.phi.as_ref().is_some_and(|p| p.skip.is_some())
     }
 
     /// What phi's history rows hold.
@@ -1079,6 +1112,10 @@ fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> [f32
     f[2] += m_nom * GRAVITY_M_S2;
     f
 }
+
+/// The (weight, bias) names of phi's linear skip path ([`crate::PHI_SKIP_ROWS`]), if a file
+/// has it.
+pub(crate) const PHI_SKIP_NAMES: (&str, &str) = ("phi.skip.weight", "phi.skip.bias");
 
 /// phi's (weight, bias) names in the order of its dense maps.
 const PHI_NAMES: [(&str, &str); 6] = [

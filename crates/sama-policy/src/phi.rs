@@ -9,6 +9,7 @@
 //! h_i = ReLU(W₂ ReLU(W₁ u_i + b₁) + b₂)                                     (32)  phi.mlp.{0,2}
 //! 3 × ReLU(Conv1d(32, 32, kernel 8, stride 4)) over i: 400 → 99 → 23 → 4       phi.conv.{0,2,4}
 //! ẑ = W_head flatten(…) + b_head                                 (128 → 8)   phi.head
+//!     (+ W_skip mean(f̂_n of u_0…u_7) + b_skip, with phi.skip: see [`PHI_SKIP_ROWS`])
 //! ```
 //!
 //! The history is ordered **newest first**: row i is the pair of step t−1−i. With kernel 8 and
@@ -47,6 +48,12 @@ pub const PHI_CONVS: usize = 3;
 pub const PHI_OUT_LEN: usize = 4;
 /// Width of the flattened convolution output.
 pub const PHI_FLAT: usize = PHI_CHANNELS * PHI_OUT_LEN;
+/// Rows the linear skip path `phi.skip` reads (our addition, `[phase2] phi_skip`): the residual
+/// force f̂_n of the newest 8 rows (16 ms; [`PhiInput::PairsForce`], 3 entries), averaged,
+/// through one linear map (3 → latent) added to the head's ẑ. f̂ is linear in f_ext (paper
+/// eq. 8), so this path carries the force's part of ẑ past the training ranges, where the ReLU
+/// layers' fit shrinks toward the mean (docs/adaptation.md, session 27).
+pub const PHI_SKIP_ROWS: usize = 8;
 /// The largest per-step input (12 state entries, up to 20 rotors, 3 of the residual force, 3 of
 /// the angular acceleration).
 pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 6;
@@ -148,6 +155,10 @@ pub(crate) struct PhiLayout {
     pub conv: [Dense; PHI_CONVS],
     /// phi.head.
     pub head: Dense,
+    /// phi.skip (f̂_n → latent), if the file has it.
+    pub skip: Option<Dense>,
+    /// Where f̂_n is in a row (12 + rotors).
+    pub force_at: usize,
 }
 
 /// phi's state over an episode: the ring buffers of the incremental convolution (about 44 KB,
@@ -164,6 +175,9 @@ pub struct History {
     pub(crate) prev: Option<([f32; crate::N_STATE], [f32; PHI_MAX_ROTORS])>,
     /// The last row pushed (or the fill row).
     pub(crate) row: [f32; PHI_MAX_INPUT],
+    /// f̂_n of the newest [`PHI_SKIP_ROWS`] rows (a ring; newest at `force_head`), for phi.skip.
+    force: [[f32; 3]; PHI_SKIP_ROWS],
+    force_head: usize,
 }
 
 impl Default for History {
@@ -183,6 +197,8 @@ impl History {
             head: [0; 4],
             prev: None,
             row: [0.0; PHI_MAX_INPUT],
+            force: [[0.0; 3]; PHI_SKIP_ROWS],
+            force_head: 0,
         }
     }
 
@@ -232,6 +248,17 @@ impl PhiLayout {
         let d3 = self.conv(data, 2, &hist.d2, 0, PHI_STRIDE * PHI_STRIDE);
         hist.d3 = [d3; R3];
         hist.head = [0; 4];
+        hist.force = [self.force_of(u); PHI_SKIP_ROWS];
+        hist.force_head = 0;
+    }
+
+    /// f̂_n of row `u` (zeros for rows without it).
+    fn force_of(&self, u: &[f32]) -> [f32; 3] {
+        let mut f = [0.0f32; 3];
+        if self.skip.is_some() {
+            f.copy_from_slice(&u[self.force_at..self.force_at + 3]);
+        }
+        f
     }
 
     /// Appends the pair `u` (the newest step).
@@ -249,6 +276,9 @@ impl PhiLayout {
         let h3 = (hist.head[3] + 1) % R3;
         hist.d3[h3] = self.conv(data, 2, &hist.d2, h2, s * s);
         hist.head[3] = h3;
+        let hf = (hist.force_head + 1) % PHI_SKIP_ROWS;
+        hist.force[hf] = self.force_of(u);
+        hist.force_head = hf;
     }
 
     /// ẑ from the history into `z_hat`.
@@ -262,5 +292,23 @@ impl PhiLayout {
             }
         }
         self.head.forward(data, &flat, z_hat, false);
+        if let Some(skip) = &self.skip {
+            // the mean of the newest rows' f̂_n, newest row first (as training sums them)
+            let mut mean = [0.0f32; 3];
+            for j in 0..PHI_SKIP_ROWS {
+                let f = &hist.force[back(hist.force_head, PHI_SKIP_ROWS, j)];
+                for (m, v) in mean.iter_mut().zip(f) {
+                    *m += *v;
+                }
+            }
+            for m in &mut mean {
+                *m /= PHI_SKIP_ROWS as f32;
+            }
+            let mut y = [0.0f32; crate::net::MAX_WIDTH];
+            skip.forward(data, &mean, &mut y[..skip.n_out], false);
+            for (z, v) in z_hat.iter_mut().zip(&y[..skip.n_out]) {
+                *z += *v;
+            }
+        }
     }
 }

@@ -40,6 +40,7 @@ fn weights(latent: usize, phi: bool) -> Vec<u8> {
         w.phi = Some(PhiWeights::init(
             PhiInput::PairsForce.row_len(N_ACT),
             latent,
+            None,
             &mut rng,
         ));
         w.phi_input = PhiInput::PairsForce;
