@@ -11,7 +11,7 @@ adds to each history row the residual force of paper eq. 8 on the nominal mass (
 `sama_policy::PhiInput`), which `estimate` computes from consecutive rows; `pairs+force+alpha`
 adds the angular acceleration on the nominal inertia after it. A file with phi.skip (`[phase2]
 phi_skip = true`) adds to ẑ a linear map of the mean residual force of the newest 8 rows
-(`sama_policy::PHI_SKIP_ROWS`). With CHECK.json (from
+(metadata `phi_skip_rows`, `sama_policy::PHI_SKIP_ROWS`). With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
 
@@ -62,9 +62,10 @@ def sequential(tensors, prefix):
 class Phi(nn.Module):
     """ẑ = head(flatten(conv(mlp(u).T))) over a history u [B, 400, 12 + rotors], newest row first."""
 
-    def __init__(self, tensors):
+    def __init__(self, tensors, skip_rows=8):
         super().__init__()
         c, d = tensors["phi.mlp.0.weight"].shape
+        self.skip_rows = skip_rows  # metadata `phi_skip_rows`
         self.force_at = 12 + tensors["norm.act.mean"].shape[0]  # f̂ after the state and thrusts
         n_latent = tensors["phi.head.weight"].shape[0]
         self.mlp = nn.Sequential(nn.Linear(d, c), nn.ReLU(), nn.Linear(c, c), nn.ReLU())
@@ -82,7 +83,7 @@ class Phi(nn.Module):
         h = self.mlp(u).transpose(1, 2)
         z = self.head(self.conv(h).flatten(1))
         if self.skip is not None:
-            f = u[:, :8, self.force_at:self.force_at + 3]
+            f = u[:, :self.skip_rows, self.force_at:self.force_at + 3]
             z = z + self.skip(f.mean(dim=1))
         return z
 
@@ -97,7 +98,8 @@ class SamaPolicy(nn.Module):
             self.metadata = f.metadata()
         self.pi = sequential(t, "pi")
         self.mu = sequential(t, "mu") if "mu.0.weight" in t else None
-        self.phi = Phi(t) if "phi.mlp.0.weight" in t else None
+        rows = int(self.metadata.get("phi_skip_rows", "8"))
+        self.phi = Phi(t, rows) if "phi.mlp.0.weight" in t else None
         for name in ["obs", "env", "act"]:
             self.register_buffer(f"{name}_mean", t[f"norm.{name}.mean"])
             self.register_buffer(f"{name}_std", t[f"norm.{name}.std"])

@@ -492,8 +492,13 @@ impl PolicyWeights {
             ("method".to_string(), self.method.clone()),
             ("activation".to_string(), "relu".to_string()),
         ]);
-        if self.phi.is_some() {
+        if let Some(phi) = &self.phi {
             meta.insert("phi_input".into(), self.phi_input.as_str().into());
+            if phi.skip.is_some() {
+                // the rows the skip path averages, so that a build of another count refuses it
+                let rows = sama_policy::PHI_SKIP_ROWS.to_string();
+                meta.insert("phi_skip_rows".into(), rows);
+            }
         }
         serialize_f32(named, meta)
     }

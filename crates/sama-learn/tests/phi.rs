@@ -229,6 +229,16 @@ fn phi_round_trips_and_bad_phi_is_refused() {
         err.rule.contains("3 entries of the residual force"),
         "{err:?}"
     );
+    // a skip path over another number of rows than this build's: refused, named
+    let (w, _, _) = setup(PhiInput::PairsForce, true);
+    let mut bytes = w.to_safetensors();
+    let at = bytes
+        .windows(19)
+        .position(|b| b == b"\"phi_skip_rows\":\"8\"")
+        .expect("the metadata");
+    bytes[at + 17] = b'9';
+    let err = Policy::from_bytes(bytes).expect_err("refused");
+    assert_eq!(err.name, "phi_skip_rows", "{err:?}");
     // and on rows without the force
     let (mut w, _, _) = setup(PhiInput::PairsForce, true);
     w.phi_input = PhiInput::Pairs;

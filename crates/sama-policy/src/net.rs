@@ -608,6 +608,8 @@ impl Layout {
 
         let (mut format, mut version, mut frame, mut phi_input) = ("", "", "", "pairs");
         let mut activation = "relu";
+        // a file without the key (the first ones with phi.skip) averages 8
+        let mut skip_rows = PHI_SKIP_ROWS_STR;
         visit(header, &mut |item| {
             if let Item::Meta(k, v) = item {
                 match k {
@@ -616,6 +618,7 @@ impl Layout {
                     "ref_frame" => frame = v,
                     "phi_input" => phi_input = v,
                     "activation" => activation = v,
+                    "phi_skip_rows" => skip_rows = v,
                     _ => {}
                 }
             }
@@ -843,6 +846,12 @@ impl Layout {
                     }
                 })? {
                     None => None,
+                    Some(_) if skip_rows != PHI_SKIP_ROWS_STR => {
+                        return Err(err(
+                            "must be 8 with phi.skip (the rows this build's skip path averages)",
+                            "phi_skip_rows",
+                        ))
+                    }
                     Some(_) if phi_input == PhiInput::Pairs => {
                         return Err(err(
                             "needs rows with the residual force (phi_input pairs+force or pairs+force+alpha)",
@@ -1112,6 +1121,10 @@ fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> [f32
     f[2] += m_nom * GRAVITY_M_S2;
     f
 }
+
+/// [`crate::PHI_SKIP_ROWS`] as the metadata `phi_skip_rows` states it.
+const PHI_SKIP_ROWS_STR: &str = "8";
+const _: () = assert!(crate::PHI_SKIP_ROWS == 8);
 
 /// The (weight, bias) names of phi's linear skip path ([`crate::PHI_SKIP_ROWS`]), if a file
 /// has it.
