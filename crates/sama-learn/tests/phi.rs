@@ -231,12 +231,11 @@ fn phi_round_trips_and_bad_phi_is_refused() {
     );
     // a skip path over another number of rows than this build's: refused, named
     let (w, _, _) = setup(PhiInput::PairsForce, true);
-    let mut bytes = w.to_safetensors();
-    let at = bytes
-        .windows(19)
-        .position(|b| b == b"\"phi_skip_rows\":\"8\"")
-        .expect("the metadata");
-    bytes[at + 17] = b'9';
+    let bytes = with_metadata(
+        w.to_safetensors(),
+        b"\"phi_skip_rows\":\"8\"",
+        b"\"phi_skip_rows\":\"9\"",
+    );
     let err = Policy::from_bytes(bytes).expect_err("refused");
     assert_eq!(err.name, "phi_skip_rows", "{err:?}");
     // and on rows without the force
@@ -384,16 +383,21 @@ fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
     }
 }
 
+/// The weights file `bytes` with the header text `from` replaced by `to` (of the same length).
+fn with_metadata(mut bytes: Vec<u8>, from: &[u8], to: &[u8]) -> Vec<u8> {
+    assert_eq!(from.len(), to.len());
+    let at = (bytes.windows(from.len()))
+        .position(|b| b == from)
+        .expect("the header text");
+    bytes[at..at + to.len()].copy_from_slice(to);
+    bytes
+}
+
 /// An unknown `phi_input` in the metadata is refused by both readers, naming the key.
 #[test]
 fn unknown_phi_input_is_refused() {
     let (w, _, _) = setup(PhiInput::PairsForce, false);
-    let mut bytes = w.to_safetensors();
-    let at = bytes
-        .windows(13)
-        .position(|b| b == b"\"pairs+force\"")
-        .expect("the metadata value");
-    bytes[at + 6] = b'-';
+    let bytes = with_metadata(w.to_safetensors(), b"\"pairs+force\"", b"\"pairs-force\"");
     let err = Policy::from_bytes(bytes.clone()).expect_err("refused");
     assert_eq!(err.name, "phi_input");
     let err = PolicyWeights::from_safetensors(&bytes, "w.safetensors", None).expect_err("refused");
