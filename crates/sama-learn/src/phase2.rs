@@ -885,7 +885,8 @@ pub fn run_phase2(
             let mut rng = seeded_rng(seed, PHI_INIT_STREAM);
             let input = cfg.phi_input;
             let row_len = input.row_len(n_act);
-            let skip_at = cfg.phi_skip.then_some(sama_policy::N_STATE + n_act);
+            // validate() refuses the skip path on rows without the force
+            let skip_at = input.force_at(n_act).filter(|_| cfg.phi_skip);
             let phi = PhiWeights::init(row_len, n_latent, skip_at, &mut rng);
             let trainer = PhiTrainer::new(&phi, cfg.learning_rate, None).map_err(file_err)?;
             let mut w = base.clone();

@@ -640,6 +640,15 @@ impl PolicyWeights {
                 ));
             }
         }
+        let phi_input = match get_meta("phi_input") {
+            None => PhiInput::Pairs,
+            Some(v) => PhiInput::parse(&v).ok_or_else(|| {
+                werr(
+                    file,
+                    format!("metadata `phi_input` {}, got `{v}`", PhiInput::RULE),
+                )
+            })?,
+        };
         let phi = match st.tensor("phi.mlp.0.weight") {
             Err(_) => None,
             Ok(_) => {
@@ -678,21 +687,15 @@ impl PolicyWeights {
                     skip: match st.tensor("phi.skip.weight") {
                         Err(_) => None,
                         Ok(_) => Some(PhiSkip {
-                            at: sama_policy::N_STATE + pi.n_out(),
+                            // sama-policy (above) refuses a skip path on rows without the force
+                            at: phi_input.force_at(pi.n_out()).ok_or_else(|| {
+                                werr(file, "`phi.skip` needs rows with the residual force")
+                            })?,
                             map: dense("phi.skip")?,
                         }),
                     },
                 })
             }
-        };
-        let phi_input = match get_meta("phi_input") {
-            None => PhiInput::Pairs,
-            Some(v) => PhiInput::parse(&v).ok_or_else(|| {
-                werr(
-                    file,
-                    format!("metadata `phi_input` {}, got `{v}`", PhiInput::RULE),
-                )
-            })?,
         };
         let w = PolicyWeights {
             phi,

@@ -2,8 +2,8 @@
 
 use crate::json::{visit, Entry, Item};
 use crate::phi::{
-    History, PhiInput, PhiLayout, GRAVITY_M_S2, PHI_CHANNELS, PHI_DT_S, PHI_FLAT, PHI_KERNEL,
-    PHI_MAX_INPUT, PHI_MAX_ROTORS,
+    History, PhiInput, PhiLayout, SkipLayout, GRAVITY_M_S2, PHI_CHANNELS, PHI_DT_S, PHI_FLAT,
+    PHI_KERNEL, PHI_MAX_INPUT, PHI_MAX_ROTORS,
 };
 use crate::{RefFrame, N_ENV, N_OBS, N_STATE};
 
@@ -852,26 +852,29 @@ impl Layout {
                             "phi_skip_rows",
                         ))
                     }
-                    Some(_) if phi_input == PhiInput::Pairs => {
-                        return Err(err(
-                            "needs rows with the residual force (phi_input pairs+force or pairs+force+alpha)",
-                            PHI_SKIP_NAMES.0,
-                        ))
+                    Some(w) => {
+                        let Some(force_at) = phi_input.force_at(n_act) else {
+                            return Err(err(
+                                "needs rows with the residual force (phi_input pairs+force or pairs+force+alpha)",
+                                PHI_SKIP_NAMES.0,
+                            ));
+                        };
+                        let b = tensor(PHI_SKIP_NAMES.1, &[n_latent])?
+                            .ok_or(err("is missing", PHI_SKIP_NAMES.1))?;
+                        let map = Dense {
+                            n_in: 3,
+                            n_out: n_latent,
+                            w,
+                            b,
+                        };
+                        Some(SkipLayout { map, force_at })
                     }
-                    Some(w) => Some(Dense {
-                        n_in: 3,
-                        n_out: n_latent,
-                        w,
-                        b: tensor(PHI_SKIP_NAMES.1, &[n_latent])?
-                            .ok_or(err("is missing", PHI_SKIP_NAMES.1))?,
-                    }),
                 };
                 Some(PhiLayout {
                     mlp: [d[0], d[1]],
                     conv: [d[2], d[3], d[4]],
                     head: d[5],
                     skip,
-                    force_at: N_STATE + n_act,
                 })
             }
         };

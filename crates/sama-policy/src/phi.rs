@@ -119,6 +119,15 @@ impl PhiInput {
         }
     }
 
+    /// Where the residual force f̂_n starts in a row for `n_act` rotors (after the pair), if the
+    /// row has it: what phi's skip path reads ([`PHI_SKIP_ROWS`]).
+    pub const fn force_at(self, n_act: usize) -> Option<usize> {
+        match self {
+            PhiInput::Pairs => None,
+            PhiInput::PairsForce | PhiInput::PairsForceAlpha => Some(crate::N_STATE + n_act),
+        }
+    }
+
     /// Entries of a row for `n_act` rotors.
     pub const fn row_len(self, n_act: usize) -> usize {
         match self {
@@ -155,9 +164,16 @@ pub(crate) struct PhiLayout {
     pub conv: [Dense; PHI_CONVS],
     /// phi.head.
     pub head: Dense,
-    /// phi.skip (f̂_n → latent), if the file has it.
-    pub skip: Option<Dense>,
-    /// Where f̂_n is in a row (12 + rotors).
+    /// phi.skip, if the file has it.
+    pub skip: Option<SkipLayout>,
+}
+
+/// phi's linear skip path ([`PHI_SKIP_ROWS`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SkipLayout {
+    /// phi.skip: f̂_n → latent.
+    pub map: Dense,
+    /// Where f̂_n is in a row ([`PhiInput::force_at`]).
     pub force_at: usize,
 }
 
@@ -255,8 +271,8 @@ impl PhiLayout {
     /// f̂_n of row `u` (zeros for rows without it).
     fn force_of(&self, u: &[f32]) -> [f32; 3] {
         let mut f = [0.0f32; 3];
-        if self.skip.is_some() {
-            f.copy_from_slice(&u[self.force_at..self.force_at + 3]);
+        if let Some(s) = &self.skip {
+            f.copy_from_slice(&u[s.force_at..s.force_at + 3]);
         }
         f
     }
@@ -292,7 +308,7 @@ impl PhiLayout {
             }
         }
         self.head.forward(data, &flat, z_hat, false);
-        if let Some(skip) = &self.skip {
+        if let Some(SkipLayout { map: skip, .. }) = &self.skip {
             // the mean of the newest rows' f̂_n, newest row first (as training sums them)
             let mut mean = [0.0f32; 3];
             for j in 0..PHI_SKIP_ROWS {
