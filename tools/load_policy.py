@@ -9,7 +9,9 @@ ReLU), phi.conv (3 × Conv1d(32, 32, 8, stride 4) with ReLU) and phi.head (Linea
 normalizations come along as plain tensors. A file with metadata `phi_input = pairs+force`
 adds to each history row the residual force of paper eq. 8 on the nominal mass (see
 `sama_policy::PhiInput`), which `estimate` computes from consecutive rows; `pairs+force+alpha`
-adds the angular acceleration on the nominal inertia after it. A file with phi.skip (`[phase2]
+adds the angular acceleration on the nominal inertia after it; `pairs+split-force+alpha` splits
+the force at the body's z axis (the part across it, 3, then the part along it, 1) before the
+angular acceleration, and the skip path reads the part across. A file with phi.skip (`[phase2]
 phi_skip = true`) adds to ẑ a linear map of the mean residual force of the newest 8 rows
 (metadata `phi_skip_rows`, `sama_policy::PHI_SKIP_ROWS`). With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
@@ -137,10 +139,12 @@ class SamaPolicy(nn.Module):
             o = torch.cat([o, z], dim=-1)
         return self.act_mean + self.act_std * self.pi(o)
 
-    def residual_force(self, x_hist, a_hist):
+    def residual_force(self, x_hist, a_hist, split=False):
         """f̂ of each row from the row after it (the step before), normalized [B, 400, 3]:
         m̄ (v_t − v_{t−1}) / Δt − (Σ a_{t−1}) R(η_{t−1}) z + m̄ g z over the training half-width
-        of f_ext. The oldest row has no pair before it (0); phi never reads it (rows 340…399)."""
+        of f_ext. The oldest row has no pair before it (0); phi never reads it (rows 340…399).
+        With `split`: f̂_⊥ = f̂ − (f̂ · b₃) b₃ and f̂_∥ = f̂ · b₃, b₃ = R(η_{t−1}) z, [B, 400, 4]
+        (f̂_∥ over the z half-width)."""
         m = self.env_mean[0]
         prev_x, prev_a = x_hist[:, 1:], a_hist[:, 1:]
         (sr, cr), (sp, cp), (sy, cy) = (
@@ -151,8 +155,12 @@ class SamaPolicy(nn.Module):
         f = m * (x_hist[:, :-1, 3:6] - prev_x[..., 3:6]) / DT_S
         f = f - prev_a.sum(-1, keepdim=True) * z_body
         f[..., 2] += m * GRAVITY
-        f = torch.cat([f, torch.zeros_like(f[:, :1])], dim=1)
-        return f / self.env_std[7:10]
+        if split:
+            along = (f * z_body).sum(-1, keepdim=True)
+            f = torch.cat([(f - along * z_body) / self.env_std[7:10], along / self.env_std[9]], -1)
+        else:
+            f = f / self.env_std[7:10]
+        return torch.cat([f, torch.zeros_like(f[:, :1])], dim=1)
 
     def angular_acceleration(self, x_hist):
         """α̂ of each row from the row after it, normalized [B, 400, 3]: J̄ (ω_t − ω_{t−1}) / Δt
@@ -166,9 +174,9 @@ class SamaPolicy(nn.Module):
         u = [(x_hist - self.obs_mean[:12]) / self.obs_std[:12],
              (a_hist - self.act_mean) / self.act_std]
         kind = self.metadata.get("phi_input", "pairs")
-        if kind in ("pairs+force", "pairs+force+alpha"):
-            u.append(self.residual_force(x_hist, a_hist))
-        if kind == "pairs+force+alpha":
+        if kind in ("pairs+force", "pairs+force+alpha", "pairs+split-force+alpha"):
+            u.append(self.residual_force(x_hist, a_hist, kind == "pairs+split-force+alpha"))
+        if kind in ("pairs+force+alpha", "pairs+split-force+alpha"):
             u.append(self.angular_acceleration(x_hist))
         return self.phi(torch.cat(u, dim=-1))
 

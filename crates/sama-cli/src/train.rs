@@ -173,6 +173,15 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 );
             }
             let file = run.root().join("config.toml").display().to_string();
+            let this = env!("CARGO_PKG_VERSION");
+            // a run trained part by one version and part by another is neither's result
+            if !config.sama_version.is_empty() && config.sama_version != this {
+                bail!(
+                    "{file}: field `sama_version`: this run was started by sama {}, this is sama {this}; resume it with sama {}, or train it again with this one (`sama train --config {file} --out NEW_DIR`)",
+                    config.sama_version,
+                    config.sama_version
+                );
+            }
             let world = TrainWorld::resolve(&config, |_| file.clone())?;
             run.ensure_checkpoint_dir()?;
             if !run.has_phase1() && !run.has_phase2() {

@@ -281,6 +281,10 @@ fn a_training_config_names_its_sections() {
             ["train.toml: field `phase1.pi_hidden`", "at most 512"],
         ),
         (
+            "[phase2]\nlearning_rate = 1e-4\nlearning_rate_final = 1e-3\n",
+            ["train.toml: field `phase2.learning_rate_final`", "at most"],
+        ),
+        (
             "[phase1]\nobs_floor_fraction = 0.0\n",
             ["train.toml: field `phase1.obs_floor_fraction`", "in (0, 1]"],
         ),

@@ -478,6 +478,29 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         &["train", "--resume", other.to_str().unwrap()],
         &["format 99"],
     );
+    // another sama version's run flies, but is not trained on by this one
+    let version = format!("sama_version = \"{}\"", env!("CARGO_PKG_VERSION"));
+    let older = with_config("older-version", &version, "sama_version = \"0.0.1\"");
+    let flown = sama(&[
+        "simulate",
+        "--controller",
+        "sama-true-z",
+        "--run",
+        older.to_str().unwrap(),
+    ]);
+    assert!(
+        flown.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flown.stderr)
+    );
+    bad(
+        &["train", "--resume", older.to_str().unwrap()],
+        &[
+            "config.toml: field `sama_version`",
+            "started by sama 0.0.1",
+            "--config",
+        ],
+    );
 
     // weights that are not the networks the run's config.toml describes
     let mixed = with_config("mixed", "pi_hidden = 32", "pi_hidden = 48");

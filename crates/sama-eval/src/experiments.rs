@@ -362,6 +362,8 @@ impl ReproduceDir {
                 p2.entry("loss").or_insert_with(|| "mse".into());
                 // written before pi was fine-tuned on ẑ by default (session 19)
                 p2.entry("finetune_iterations").or_insert(0.into());
+                // written before phi had the skip path (session 27): it had none
+                p2.entry("phi_skip").or_insert(false.into());
             }
             let old: ReproduceConfig = serde_json::from_value(value).map_err(bad)?;
             if &old != config {

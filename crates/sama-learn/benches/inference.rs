@@ -1,13 +1,14 @@
 //! Criterion benchmarks of the onboard inference (`sama-policy`) at the paper's sizes: one pi
-//! forward pass, one incremental phi step (push + estimate), and phi over a whole window the
-//! way PyTorch computes it (burn, for comparison).
+//! forward pass, one incremental phi step (push + estimate) on the paper's rows and on the
+//! default's (the split residual force, the angular acceleration and the skip path), and phi
+//! over a whole window the way PyTorch computes it (burn, for comparison).
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use burn::tensor::{Tensor, TensorData};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use sama_learn::features::{RefFrame, N_OBS};
 use sama_learn::net::{training_device, PhiNet};
-use sama_learn::weights::{Architecture, PhiWeights, PolicyWeights};
+use sama_learn::weights::{Architecture, PhiInput, PhiWeights, PolicyWeights};
 use sama_policy::{History, Policy};
 use sama_sim::process::seeded_rng;
 
@@ -46,6 +47,27 @@ fn inference(c: &mut Criterion) {
         b.iter(|| {
             sama.phi_push(&mut hist, black_box(&x), black_box(&a));
             sama.phi_estimate(&hist, &mut z);
+        })
+    });
+    // the default's phi: 25-entry rows, each with f̂ split and its force ring for the skip path
+    let mut w = weights(8);
+    let input = PhiInput::PairsSplitForceAlpha;
+    let skip_at = input.force_at(6);
+    w.phi = Some(PhiWeights::init(
+        input.row_len(6),
+        8,
+        skip_at,
+        &mut seeded_rng(0, 1),
+    ));
+    w.phi_input = input;
+    let default = Policy::from_bytes(w.to_safetensors()).expect("valid");
+    let mut hist = Box::new(History::new());
+    default.phi_reset(&mut hist, &x);
+    default.phi_push(&mut hist, &x, &a);
+    c.bench_function("phi_incremental_step_default", |b| {
+        b.iter(|| {
+            default.phi_push(&mut hist, black_box(&x), black_box(&a));
+            default.phi_estimate(&hist, &mut z);
         })
     });
     let device = training_device();

@@ -52,7 +52,8 @@ pub(crate) mod ref_frame_serde {
     }
 }
 
-/// `phi_input` in config files: `"pairs+force"`, `"pairs+force+alpha"` or `"pairs"`.
+/// `phi_input` in config files: `"pairs+force"`, `"pairs+force+alpha"`,
+/// `"pairs+split-force+alpha"` or `"pairs"`.
 pub(crate) mod phi_input_serde {
     use super::PhiInput;
     use serde::{Deserializer, Serializer};

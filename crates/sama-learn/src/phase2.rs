@@ -59,23 +59,29 @@ pub struct Phase2Config {
     /// Adam's learning rate (paper: 1e-3).
     pub learning_rate: f64,
     /// If set, the learning rate falls geometrically from `learning_rate` in iteration 0 to
-    /// this in the last iteration (default 1e-4 since session 13; the paper's constant rate is
-    /// `learning_rate_final = learning_rate`; docs/adaptation.md).
+    /// this in the last iteration, so it is at most `learning_rate` (default 1e-4 since session
+    /// 13; the paper's constant rate is `learning_rate_final = learning_rate`;
+    /// docs/adaptation.md).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub learning_rate_final: Option<f64>,
     /// Realizations of the training environment `sama` is evaluated on after each iteration.
     pub eval_episodes: usize,
-    /// What phi's history rows hold: `pairs+force+alpha` (default since session 25: the pair,
-    /// the residual force of eq. 8 on the nominal mass and the angular acceleration on the
-    /// nominal inertia, [`PhiInput::PairsForceAlpha`]), `pairs+force` (without the angular
-    /// acceleration, [`PhiInput::PairsForce`]: the default of sessions 10–24, which the runs
-    /// of those sessions state in their config) or `pairs` (the paper's (x, a), and what a run
-    /// config without the key, from before session 10, was trained with).
+    /// What phi's history rows hold: `pairs+split-force+alpha` (default since session 28: the
+    /// pair, the residual force of eq. 8 on the nominal mass split at the body's z axis into
+    /// the part across the thrust and the part along it, and the angular acceleration on the
+    /// nominal inertia, [`PhiInput::PairsSplitForceAlpha`]), `pairs+force+alpha` (the force
+    /// whole, [`PhiInput::PairsForceAlpha`]: the default of sessions 25–27), `pairs+force`
+    /// (without the angular acceleration, [`PhiInput::PairsForce`]: the default of sessions
+    /// 10–24, which the runs of those sessions state in their config) or `pairs` (the paper's
+    /// (x, a), and what a run config without the key, from before session 10, was trained
+    /// with).
     #[serde(with = "crate::features::phi_input_serde")]
     pub phi_input: PhiInput,
-    /// Whether phi has a linear skip path from the mean residual force of its newest 8 rows to
-    /// ẑ (our addition; false, the default, is the paper's phi; needs `phi_input` with the
-    /// force; [`sama_policy::PHI_SKIP_ROWS`], docs/adaptation.md session 27).
+    /// Whether phi has a linear skip path from the mean residual force of its newest 8 rows
+    /// (f̂_⊥, the part across the thrust, with `pairs+split-force+alpha`) to ẑ (our addition;
+    /// true, the default since session 28; false is the paper's phi, and what a run config
+    /// without the key, from before session 27, was trained with; needs `phi_input` with the
+    /// force; [`sama_policy::PHI_SKIP_ROWS`], docs/adaptation.md sessions 27–28).
     pub phi_skip: bool,
     /// Phase 2's loss: `pi-sensitivity` (default since session 16: (ẑ − z)ᵀ M (ẑ − z) with
     /// M = ½ (I + M̂), M̂ = E[Jᵀ J] for J = ∂pi/∂z [N per unit of z] on the steps of iteration
@@ -143,8 +149,8 @@ impl Default for Phase2Config {
             learning_rate: 1e-3,
             learning_rate_final: Some(1e-4),
             eval_episodes: 10,
-            phi_input: PhiInput::PairsForceAlpha,
-            phi_skip: false,
+            phi_input: PhiInput::PairsSplitForceAlpha,
+            phi_skip: true,
             loss: Phase2Loss::PiSensitivity,
             finetune_iterations: 6,
             finetune_epochs: 10,
@@ -177,8 +183,20 @@ impl Phase2Config {
                 ),
             ));
         }
+        check_learning_rate(file, "phase2.learning_rate", self.learning_rate)?;
         if let Some(lr) = self.learning_rate_final {
             check_learning_rate(file, "phase2.learning_rate_final", lr)?;
+            if lr > self.learning_rate {
+                return Err(sama_sim::ConfigError::invalid(
+                    file,
+                    "phase2.learning_rate_final",
+                    format!(
+                        "the rate falls from phase2.learning_rate to this, so it must be at most \
+                         that ({}), got {lr}",
+                        self.learning_rate
+                    ),
+                ));
+            }
         }
         if self.finetune_iterations > 0 {
             check_positive(file, &[("phase2.finetune_epochs", self.finetune_epochs)])?;
@@ -213,11 +231,12 @@ impl Phase2Config {
                 file,
                 "phase2.phi_skip",
                 "the skip path reads the residual force: set phase2.phi_input to \
-                 \"pairs+force+alpha\" or \"pairs+force\", or phi_skip to false"
+                 \"pairs+force+alpha\", \"pairs+split-force+alpha\" or \"pairs+force\", or \
+                 phi_skip to false"
                     .to_string(),
             ));
         }
-        check_learning_rate(file, "phase2.learning_rate", self.learning_rate)
+        Ok(())
     }
 
     /// The first iteration that fine-tunes pi (and so labels its rollouts), if any: the last

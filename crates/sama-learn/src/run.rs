@@ -240,6 +240,7 @@ impl RunDir {
                 "loss",
                 "finetune_iterations",
                 "phi_input",
+                "phi_skip",
             ],
         );
         if lacks[0] {
@@ -253,6 +254,9 @@ impl RunDir {
         }
         if lacks[3] {
             config.phase2.phi_input = crate::weights::PhiInput::Pairs;
+        }
+        if lacks[4] {
+            config.phase2.phi_skip = false;
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -610,6 +614,7 @@ mod tests {
                     "loss",
                     "finetune_iterations",
                     "phi_input",
+                    "phi_skip",
                 ]
                 .iter()
                 .any(|k| l.starts_with(k))
@@ -626,6 +631,7 @@ mod tests {
         assert_eq!(read.phase2.loss, crate::phase2::Phase2Loss::Mse);
         assert_eq!(read.phase2.finetune_iterations, 0);
         assert_eq!(read.phase2.phi_input, crate::weights::PhiInput::Pairs);
+        assert!(!read.phase2.phi_skip);
         assert_eq!(read.phase1, now.phase1);
         // straight through serde, the same file would take the new defaults
         let naive: TrainConfig = toml::from_str(&old).unwrap();
@@ -634,8 +640,9 @@ mod tests {
         assert_eq!(naive.phase2.finetune_iterations, 6);
         assert_eq!(
             naive.phase2.phi_input,
-            crate::weights::PhiInput::PairsForceAlpha
+            crate::weights::PhiInput::PairsSplitForceAlpha
         );
+        assert!(naive.phase2.phi_skip);
         std::fs::remove_dir_all(&root).unwrap();
     }
 

@@ -218,9 +218,9 @@ fn phase2_resumes_to_the_same_phi_and_keeps_pi_and_mu() {
     let other = Phase2Config {
         phi_input: match cfg.phi_input {
             sama_policy::PhiInput::Pairs => sama_policy::PhiInput::PairsForce,
-            sama_policy::PhiInput::PairsForce | sama_policy::PhiInput::PairsForceAlpha => {
-                sama_policy::PhiInput::Pairs
-            }
+            sama_policy::PhiInput::PairsForce
+            | sama_policy::PhiInput::PairsForceAlpha
+            | sama_policy::PhiInput::PairsSplitForceAlpha => sama_policy::PhiInput::Pairs,
         },
         ..small()
     };
@@ -326,14 +326,19 @@ fn the_skip_path_is_trained_resumes_to_the_same_weights_and_is_refused_elsewhere
     assert!(skip.map.weight.iter().any(|v| *v != 0.0), "{skip:?}");
     let policy = sama_policy::Policy::from_bytes(straight.weights.to_safetensors()).unwrap();
     assert!(policy.has_phi_skip());
-    let plain = uninterrupted(&w, &small(), &base);
+    let without = Phase2Config {
+        phi_skip: false,
+        ..small()
+    };
+    let plain = uninterrupted(&w, &without, &base);
+    assert!(plain.weights.phi.as_ref().expect("phi").skip.is_none());
     assert_ne!(plain.metrics[1].loss, straight.metrics[1].loss);
 
     let mut store = MemoryStore::default();
     let err = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &stop_in(1)).unwrap_err();
     assert!(matches!(err, sama_learn::LearnError::Interrupted));
     // the checkpoint's phi has the path: a config without it is refused, and named
-    let err = phase2(&setup, &small(), &base, &w.scenario, &mut store, &Quiet).unwrap_err();
+    let err = phase2(&setup, &without, &base, &w.scenario, &mut store, &Quiet).unwrap_err();
     assert!(err.to_string().contains("phi_skip"), "{err}");
     let resumed = phase2(&setup, &cfg, &base, &w.scenario, &mut store, &Quiet).unwrap();
     assert!(

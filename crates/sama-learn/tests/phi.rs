@@ -1,6 +1,7 @@
 //! phi three ways: burn's stride-4 network on whole windows (the paper's, as PyTorch computes
 //! it), the dilated chunk form training uses, and `sama-policy`'s incremental form that flies,
-//! for every history row (`pairs`, `pairs+force`, `pairs+force+alpha`); the residual force
+//! for every history row (`pairs`, `pairs+force`, `pairs+force+alpha`,
+//! `pairs+split-force+alpha`); the residual force
 //! and the angular acceleration against the simulator; and the R² that scores ẑ.
 
 use burn::tensor::{Tensor, TensorData};
@@ -14,10 +15,17 @@ use sama_sim::process::{seeded_rng, uniform};
 
 const N_ACT: usize = 6;
 const T: usize = 700;
-const INPUTS: [PhiInput; 3] = [
+const INPUTS: [PhiInput; 4] = [
     PhiInput::Pairs,
     PhiInput::PairsForce,
     PhiInput::PairsForceAlpha,
+    PhiInput::PairsSplitForceAlpha,
+];
+/// The rows with the residual force, which the skip path reads.
+const WITH_FORCE: [PhiInput; 3] = [
+    PhiInput::PairsForce,
+    PhiInput::PairsForceAlpha,
+    PhiInput::PairsSplitForceAlpha,
 ];
 
 /// A policy with phi reading rows of `input` (with the linear skip path at random weights if
@@ -107,7 +115,7 @@ fn incremental_phi_equals_burn_on_whole_windows_and_chunks() {
         incremental_equals_burn(input, false);
     }
     // the skip path reads the residual force
-    for input in [PhiInput::PairsForce, PhiInput::PairsForceAlpha] {
+    for input in WITH_FORCE {
         incremental_equals_burn(input, true);
     }
 }
@@ -200,10 +208,11 @@ fn incremental_equals_burn(input: PhiInput, skip: bool) {
 
 #[test]
 fn phi_round_trips_and_bad_phi_is_refused() {
-    for (input, skip) in INPUTS.map(|i| (i, false)).into_iter().chain([
-        (PhiInput::PairsForce, true),
-        (PhiInput::PairsForceAlpha, true),
-    ]) {
+    for (input, skip) in INPUTS
+        .map(|i| (i, false))
+        .into_iter()
+        .chain(WITH_FORCE.map(|i| (i, true)))
+    {
         {
             let (w, _, _) = setup(input, skip);
             let bytes = w.to_safetensors();
@@ -381,6 +390,58 @@ fn angular_acceleration_is_the_external_torque_over_a_simulator_step() {
             expect[k]
         );
     }
+}
+
+/// `pairs+split-force+alpha`: over a simulator step of a tilted, turning vehicle of twice the
+/// nominal mass under an external force, the row holds f̂_⊥ ⟂ b₃ and f̂_∥ with f̂_⊥ + f̂_∥ b₃
+/// = the `pairs+force+alpha` row's f̂, then its α̂; the mass's thrust part, (m̄/m − 1) T b₃, is
+/// all in f̂_∥.
+#[test]
+fn the_split_force_is_the_force_across_and_along_the_thrust() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use sama_sim::Vehicle;
+    let (w, _, _) = setup(PhiInput::PairsSplitForceAlpha, false);
+    let split = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
+    let d = split.phi_input_len();
+    assert_eq!(d, N_STATE + N_ACT + 7);
+    let mut whole = w.clone();
+    whole.phi_input = PhiInput::PairsForceAlpha;
+    whole.phi = Some(PhiWeights::init(d - 1, 8, None, &mut seeded_rng(1, 1)));
+    let whole = Policy::from_bytes(whole.to_safetensors()).expect("valid policy");
+    let vehicle = Vehicle::hexacopter();
+    let mut e = vehicle.nominal_params();
+    e.mass = 2.0 * w.env_norm.mean[0] as f64;
+    (e.fext_x, e.fext_y, e.fext_z) = (1.0, -2.0, 0.5);
+    let rate = Vector3::new(0.8, -0.5, 1.5);
+    let (s, _, u) = one_step(&split, &e, rate);
+    let (_, _, v) = one_step(&whole, &e, rate);
+    let pair = N_STATE + N_ACT;
+    assert_eq!(&u[..pair], &v[..pair], "the pair");
+    assert_eq!(&u[pair + 4..], &v[pair + 3..], "α̂");
+    // b₃ of the step's first state, from the simulator's attitude
+    let b3 = UnitQuaternion::from_quaternion(s.attitude) * Vector3::z();
+    let std = &w.env_norm.std[7..10];
+    let across = Vector3::from_fn(|k, _| u[pair + k] as f64 * std[k] as f64);
+    let along = u[pair + 3] as f64 * std[2] as f64;
+    let f = Vector3::from_fn(|k, _| v[pair + k] as f64 * std[k] as f64);
+    assert!(
+        across.dot(&b3).abs() < 1e-4,
+        "f̂_⊥ · b₃ = {}",
+        across.dot(&b3)
+    );
+    assert!(
+        (across + along * b3 - f).norm() < 1e-4,
+        "{across} + {along} b₃ ≠ {f}"
+    );
+    // six rotors at 2.5 N on twice the mass: f̂ · b₃ = −T/2 + (f_ext + f_drag) · b₃ / 2
+    let (s1, next, _) = one_step(&split, &e, rate);
+    let drag = -e.cdv * (s1.velocity_world + next.velocity_world) / 2.0;
+    let f_ext = Vector3::new(e.fext_x, e.fext_y, e.fext_z);
+    let expect = -7.5 + 0.5 * (f_ext + drag).dot(&b3);
+    assert!(
+        (along - expect).abs() < 2e-3,
+        "f̂_∥ = {along} N, expected {expect} N"
+    );
 }
 
 /// The weights file `bytes` with the header text `from` replaced by `to` (of the same length).

@@ -820,7 +820,7 @@ impl Layout {
                     let w = tensor(wn, &s[..rank]).map_err(|e| {
                         if e.rule == "has the wrong shape" {
                             PolicyError {
-                                rule: "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force, + 6 with pairs+force+alpha) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
+                                rule: "has the wrong shape (phi must be the paper's: 12 + rotors (+ 3 with phi_input = pairs+force, + 6 with pairs+force+alpha, + 7 with pairs+split-force+alpha) → 32 → 32, 3 × Conv1d(32, 32, 8, 4), 128 → latent)",
                                 ..e
                             }
                         } else {
@@ -855,7 +855,7 @@ impl Layout {
                     Some(w) => {
                         let Some(force_at) = phi_input.force_at(n_act) else {
                             return Err(err(
-                                "needs rows with the residual force (phi_input pairs+force or pairs+force+alpha)",
+                                "needs rows with the residual force (phi_input pairs+force, pairs+force+alpha or pairs+split-force+alpha)",
                                 PHI_SKIP_NAMES.0,
                             ));
                         };
@@ -952,7 +952,7 @@ impl<B: AsRef<[u8]>> Policy<B> {
     }
 
     /// Width of one history row: 12 + rotors, + 3 with [`PhiInput::PairsForce`], + 6 with
-    /// [`PhiInput::PairsForceAlpha`].
+    /// [`PhiInput::PairsForceAlpha`], + 7 with [`PhiInput::PairsSplitForceAlpha`].
     pub fn phi_input_len(&self) -> usize {
         self.layout.phi_input.row_len(self.n_act())
     }
@@ -961,8 +961,9 @@ impl<B: AsRef<[u8]>> Policy<B> {
     /// first 12 entries of `norm.obs` (they are x), a by `norm.act`; `a = None` gives the row of
     /// the start-of-episode fill (the mean training thrust, normalized 0). With
     /// [`PhiInput::PairsForce`] the residual force f̂ follows, from `prev`, the pair (x, a) of
-    /// the step before (0 without one), and with [`PhiInput::PairsForceAlpha`] the angular
-    /// acceleration α̂ after it.
+    /// the step before (0 without one), with [`PhiInput::PairsForceAlpha`] the angular
+    /// acceleration α̂ after it, and with [`PhiInput::PairsSplitForceAlpha`] f̂ split into f̂_⊥
+    /// and f̂_∥ before α̂.
     pub fn phi_input(
         &self,
         x: &[f32],
@@ -986,15 +987,24 @@ impl<B: AsRef<[u8]>> Policy<B> {
         let pair = N_STATE + n_act;
         u[pair..self.phi_input_len()].fill(0.0);
         let Some((xp, ap)) = prev else { return };
-        if self.layout.phi_input != PhiInput::Pairs {
-            let f = residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS));
+        let input = self.layout.phi_input;
+        if input != PhiInput::Pairs {
+            let (mut f, b3) = residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS));
+            if input == PhiInput::PairsSplitForceAlpha {
+                // f̂_⊥ = f̂ − (f̂ · b₃) b₃, then f̂_∥ = f̂ · b₃
+                let along: f32 = (0..3).map(|k| f[k] * b3[k]).sum();
+                for k in 0..3 {
+                    f[k] -= along * b3[k];
+                }
+                u[pair + 3] = along / env.1.get(data, E_FEXT + 2);
+            }
             for k in 0..3 {
                 u[pair + k] = f[k] / env.1.get(data, E_FEXT + k);
             }
         }
-        if self.layout.phi_input == PhiInput::PairsForceAlpha {
+        if let Some(at) = input.alpha_at(n_act) {
             for k in 0..3 {
-                u[pair + 3 + k] = env.0.get(data, E_INERTIA + k) * (x[9 + k] - xp[9 + k])
+                u[at + k] = env.0.get(data, E_INERTIA + k) * (x[9 + k] - xp[9 + k])
                     / PHI_DT_S
                     / env.1.get(data, E_TEXT + k);
             }
@@ -1109,8 +1119,9 @@ const E_FEXT: usize = 7;
 const E_TEXT: usize = 10;
 
 /// The residual force of paper eq. 8 on the nominal mass `m_nom` [N, world frame] over the step
-/// from `(x_prev, a_prev)` to the state `x` ([`PhiInput::PairsForce`]).
-fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> [f32; 3] {
+/// from `(x_prev, a_prev)` to the state `x` ([`PhiInput::PairsForce`]), and the body's z axis
+/// b₃ (world frame) the thrust acted along.
+fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> ([f32; 3], [f32; 3]) {
     let (sr, cr) = crate::libm_sincos(x_prev[6]);
     let (sp, cp) = crate::libm_sincos(x_prev[7]);
     let (sy, cy) = crate::libm_sincos(x_prev[8]);
@@ -1122,7 +1133,7 @@ fn residual_force(x: &[f32], x_prev: &[f32], a_prev: &[f32], m_nom: f32) -> [f32
         f[k] = m_nom * (x[3 + k] - x_prev[3 + k]) / PHI_DT_S - thrust * z_body[k];
     }
     f[2] += m_nom * GRAVITY_M_S2;
-    f
+    (f, z_body)
 }
 
 /// [`crate::PHI_SKIP_ROWS`] as the metadata `phi_skip_rows` states it.

@@ -5,11 +5,12 @@
 //! ```text
 //! u_i = [(x − mean_obs[..12]) / std_obs[..12], (a − mean_act) / std_act]   (18 for 6 rotors)
 //!       (+ f̂_n, 3 entries, with `phi_input = pairs+force`, and α̂_n, 3 more, with
-//!       `pairs+force+alpha`: see [`PhiInput`])
+//!       `pairs+force+alpha`; f̂_⊥ (3), f̂_∥ (1) and α̂_n with `pairs+split-force+alpha`: see
+//!       [`PhiInput`])
 //! h_i = ReLU(W₂ ReLU(W₁ u_i + b₁) + b₂)                                     (32)  phi.mlp.{0,2}
 //! 3 × ReLU(Conv1d(32, 32, kernel 8, stride 4)) over i: 400 → 99 → 23 → 4       phi.conv.{0,2,4}
 //! ẑ = W_head flatten(…) + b_head                                 (128 → 8)   phi.head
-//!     (+ W_skip mean(f̂_n of u_0…u_7) + b_skip, with phi.skip: see [`PHI_SKIP_ROWS`])
+//!     (+ W_skip mean(f̂_n (or f̂_⊥) of u_0…u_7) + b_skip, with phi.skip: see [`PHI_SKIP_ROWS`])
 //! ```
 //!
 //! The history is ordered **newest first**: row i is the pair of step t−1−i. With kernel 8 and
@@ -54,9 +55,9 @@ pub const PHI_FLAT: usize = PHI_CHANNELS * PHI_OUT_LEN;
 /// eq. 8), so this path carries the force's part of ẑ past the training ranges, where the ReLU
 /// layers' fit shrinks toward the mean (docs/adaptation.md, session 27).
 pub const PHI_SKIP_ROWS: usize = 8;
-/// The largest per-step input (12 state entries, up to 20 rotors, 3 of the residual force, 3 of
-/// the angular acceleration).
-pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 6;
+/// The largest per-step input (12 state entries, up to 20 rotors, 3 + 1 of the split residual
+/// force, 3 of the angular acceleration).
+pub const PHI_MAX_INPUT: usize = crate::N_STATE + PHI_MAX_ROTORS + 7;
 
 /// What a row of phi's history holds (metadata `phi_input` of the weights file; a file
 /// without it is `pairs`).
@@ -85,12 +86,23 @@ pub enum PhiInput {
     /// part is linear in the thrusts of the row (the same as a_{t−1} to one step), which phi's
     /// first layer can take off. 0 where the force is 0. 12 + rotors + 6.
     PairsForceAlpha,
+    /// [`PhiInput::PairsForceAlpha`] with the residual force split at the body's z axis b₃ =
+    /// R(η_{t−1}) z of the step it is taken over (our addition, session 28):
+    ///
+    /// f̂_⊥ = f̂ − (f̂ · b₃) b₃ (3, world frame, normalized per axis as f̂), f̂_∥ = f̂ · b₃
+    /// (1, normalized by the z half-width of f_ext), then α̂.
+    ///
+    /// A mass error is (m̄/m − 1) T b₃ + (m̄/m − 1)(f_ext + f_drag) in f̂: along b₃ in its
+    /// thrust part, which grows with what the policy commands. f̂_⊥ holds no part of the
+    /// thrust, so phi's skip path ([`PHI_SKIP_ROWS`]) reads it (docs/adaptation.md, session
+    /// 28); the per-step MLP sees the same information as from f̂. 12 + rotors + 7.
+    PairsSplitForceAlpha,
 }
 
 /// The values [`PhiInput::parse`] reads, in the words of an error message.
 macro_rules! phi_input_names {
     () => {
-        "pairs, pairs+force or pairs+force+alpha"
+        "pairs, pairs+force, pairs+force+alpha or pairs+split-force+alpha"
     };
 }
 
@@ -106,6 +118,7 @@ impl PhiInput {
             PhiInput::Pairs => "pairs",
             PhiInput::PairsForce => "pairs+force",
             PhiInput::PairsForceAlpha => "pairs+force+alpha",
+            PhiInput::PairsSplitForceAlpha => "pairs+split-force+alpha",
         }
     }
 
@@ -115,16 +128,30 @@ impl PhiInput {
             "pairs" => Some(PhiInput::Pairs),
             "pairs+force" => Some(PhiInput::PairsForce),
             "pairs+force+alpha" => Some(PhiInput::PairsForceAlpha),
+            "pairs+split-force+alpha" => Some(PhiInput::PairsSplitForceAlpha),
             _ => None,
         }
     }
 
-    /// Where the residual force f̂_n starts in a row for `n_act` rotors (after the pair), if the
-    /// row has it: what phi's skip path reads ([`PHI_SKIP_ROWS`]).
+    /// Where the residual force f̂_n (f̂_⊥ with [`PhiInput::PairsSplitForceAlpha`]) starts in a
+    /// row for `n_act` rotors (after the pair), if the row has it: what phi's skip path reads
+    /// ([`PHI_SKIP_ROWS`]).
     pub const fn force_at(self, n_act: usize) -> Option<usize> {
         match self {
             PhiInput::Pairs => None,
-            PhiInput::PairsForce | PhiInput::PairsForceAlpha => Some(crate::N_STATE + n_act),
+            PhiInput::PairsForce | PhiInput::PairsForceAlpha | PhiInput::PairsSplitForceAlpha => {
+                Some(crate::N_STATE + n_act)
+            }
+        }
+    }
+
+    /// Where the angular acceleration α̂_n starts in a row for `n_act` rotors, if the row has
+    /// it.
+    pub const fn alpha_at(self, n_act: usize) -> Option<usize> {
+        match self {
+            PhiInput::Pairs | PhiInput::PairsForce => None,
+            PhiInput::PairsForceAlpha => Some(crate::N_STATE + n_act + 3),
+            PhiInput::PairsSplitForceAlpha => Some(crate::N_STATE + n_act + 4),
         }
     }
 
@@ -134,6 +161,7 @@ impl PhiInput {
             PhiInput::Pairs => crate::N_STATE + n_act,
             PhiInput::PairsForce => crate::N_STATE + n_act + 3,
             PhiInput::PairsForceAlpha => crate::N_STATE + n_act + 6,
+            PhiInput::PairsSplitForceAlpha => crate::N_STATE + n_act + 7,
         }
     }
 }
