@@ -413,7 +413,7 @@ fn the_split_force_is_the_force_across_and_along_the_thrust() {
     e.mass = 2.0 * w.env_norm.mean[0] as f64;
     (e.fext_x, e.fext_y, e.fext_z) = (1.0, -2.0, 0.5);
     let rate = Vector3::new(0.8, -0.5, 1.5);
-    let (s, _, u) = one_step(&split, &e, rate);
+    let (s, next, u) = one_step(&split, &e, rate);
     let (_, _, v) = one_step(&whole, &e, rate);
     let pair = N_STATE + N_ACT;
     assert_eq!(&u[..pair], &v[..pair], "the pair");
@@ -434,8 +434,7 @@ fn the_split_force_is_the_force_across_and_along_the_thrust() {
         "{across} + {along} b₃ ≠ {f}"
     );
     // six rotors at 2.5 N on twice the mass: f̂ · b₃ = −T/2 + (f_ext + f_drag) · b₃ / 2
-    let (s1, next, _) = one_step(&split, &e, rate);
-    let drag = -e.cdv * (s1.velocity_world + next.velocity_world) / 2.0;
+    let drag = -e.cdv * (s.velocity_world + next.velocity_world) / 2.0;
     let f_ext = Vector3::new(e.fext_x, e.fext_y, e.fext_z);
     let expect = -7.5 + 0.5 * (f_ext + drag).dot(&b3);
     assert!(
