@@ -95,9 +95,16 @@ class SamaPolicy(nn.Module):
 
     def __init__(self, path):
         super().__init__()
-        t = load_file(path)
-        with safe_open(path, "pt") as f:
-            self.metadata = f.metadata()
+        # a file sama would refuse is refused here too, naming the file (and the tensor)
+        try:
+            t = load_file(path)
+            with safe_open(path, "pt") as f:
+                self.metadata = f.metadata() or {}
+        except Exception as err:  # safetensors raises its own error types, and OSError
+            raise ValueError(f"{path}: not a readable safetensors file: {err}") from None
+        for name, tensor in t.items():
+            if not torch.isfinite(tensor).all():
+                raise ValueError(f"{path}: tensor `{name}` holds a value that is not finite")
         self.pi = sequential(t, "pi")
         self.mu = sequential(t, "mu") if "mu.0.weight" in t else None
         rows = int(self.metadata.get("phi_skip_rows", "8"))
@@ -184,7 +191,10 @@ class SamaPolicy(nn.Module):
 if __name__ == "__main__":
     if len(sys.argv) not in (2, 3):
         sys.exit(__doc__.split("\n\n")[1])
-    policy = SamaPolicy(f"{sys.argv[1]}/weights.safetensors")
+    try:
+        policy = SamaPolicy(f"{sys.argv[1]}/weights.safetensors")
+    except ValueError as err:
+        sys.exit(f"error: {err}")
     print(policy.metadata)
     print(policy)
     if len(sys.argv) > 2:

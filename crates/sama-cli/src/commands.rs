@@ -15,8 +15,8 @@ use sama_learn::policy::latent_r2;
 use sama_learn::RunDir;
 use sama_sim::error::{parse_toml, read_text};
 use sama_sim::{
-    run_episode, write_csv, EnvParams, Environment, EpisodeConfig, EpisodeEnd, EpisodeSummary,
-    Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
+    run_episode, write_csv, ConfigError, EnvParams, Environment, EpisodeConfig, EpisodeEnd,
+    EpisodeSummary, Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
 };
 
 use crate::output::{atomic_write, rows, rows_dyn};
@@ -73,11 +73,31 @@ struct SimulateSummary {
 pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
     let scenario = Scenario::resolve(&args.scenario)?;
+    scenario.check_for(&vehicle, &args.scenario)?;
     let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())
         .map_err(name_flag("--controller"))?;
-    notes.iter().for_each(|n| eprintln!("{n}"));
+    notes.iter().for_each(|n| say!("{n}"));
     if let Some(path) = &args.out {
         sama_sim::io::check_target(path).map_err(anyhow::Error::msg)?;
+        let inputs = [
+            (
+                "--trajectory",
+                args.flown.trajectory.as_deref().map(Path::new),
+            ),
+            ("--vehicle", args.flown.vehicle.as_deref().map(Path::new)),
+            ("--expert-config", args.flown.expert_config.as_deref()),
+            ("--scenario", Some(Path::new(&args.scenario))),
+        ];
+        if let Ok(out) = std::fs::canonicalize(path) {
+            for (flag, input) in inputs {
+                if input.and_then(|p| std::fs::canonicalize(p).ok()).as_ref() == Some(&out) {
+                    anyhow::bail!(
+                        "--out: {} is the file given as {flag}; write the log to another path",
+                        path.display()
+                    );
+                }
+            }
+        }
     }
     let mut controller = proto.make();
     // `sama` never sees e: z = mu(e) is filled into its log afterwards, for the CSV and R²
@@ -109,7 +129,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         }
         r2 = latent_r2(&z, &z_hat, N_LATENT);
         if r2.is_none() {
-            eprintln!("ẑ against z = mu(e): no R², z does not vary in this episode");
+            say!("ẑ against z = mu(e): no R², z does not vary in this episode");
         }
     }
 
@@ -134,7 +154,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         latent_r2: r2.map(|r| r.0),
         latent_r2_per_dim: r2.map(|r| r.1),
     };
-    eprintln!(
+    say!(
         "{} on {} / {} (seed {}): {}, APE {:.4} m, max error {:.4} m, {} violations, {} solver failures, {} steps in {:.3} s",
         summary.controller,
         summary.trajectory,
@@ -149,10 +169,10 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         wall_s
     );
     if let Some((pooled, per_dim)) = r2 {
-        eprintln!("ẑ against z = mu(e): R² {pooled:.3} (mean over dimensions {per_dim:.3})");
+        say!("ẑ against z = mu(e): R² {pooled:.3} (mean over dimensions {per_dim:.3})");
     }
     if args.json {
-        println!("{}", serde_json::to_string(&summary)?);
+        crate::output::print_json(&summary)?;
     }
     Ok(())
 }
@@ -204,9 +224,17 @@ impl FlownArgs {
             None => None,
         };
         let mut notes = Vec::new();
+        // a new run names its files by their absolute paths, a flag as the user typed it
+        let same = |a: &str, b: &str| {
+            a == b
+                || matches!(
+                    (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+                    (Ok(a), Ok(b)) if a == b
+                )
+        };
         let mut pick = |flag: Option<&str>, field: &str, of_run: Option<&str>, default: &str| {
             if let (Some(flag), Some(of_run), Some(dir)) = (flag, of_run, run) {
-                if flag != of_run {
+                if !same(flag, of_run) {
                     notes.push(format!(
                         "note: {} was trained with {field} `{of_run}`; flying `{flag}` (--{field})",
                         dir.display()
@@ -214,6 +242,19 @@ impl FlownArgs {
                 }
             }
             flag.or(of_run).unwrap_or(default).to_string()
+        };
+        // a name read from the run's config.toml that does not resolve: say where it came from
+        let from_run = |flag: Option<&String>, field: &'static str| {
+            let file = match (flag, run) {
+                (None, Some(dir)) => Some(dir.join("config.toml").display().to_string()),
+                _ => None,
+            };
+            move |e: ConfigError| -> anyhow::Error {
+                match file {
+                    Some(file) => ConfigError::invalid(&file, field, e.to_string()).into(),
+                    None => e.into(),
+                }
+            }
         };
         let vehicle = pick(
             self.vehicle.as_deref(),
@@ -232,8 +273,9 @@ impl FlownArgs {
             (path, _) => load_expert_config(path)?,
         };
         let (vehicle, trajectory) = (
-            Vehicle::resolve(&vehicle)?,
-            Trajectory::resolve(&trajectory)?,
+            Vehicle::resolve(&vehicle).map_err(from_run(self.vehicle.as_ref(), "vehicle"))?,
+            Trajectory::resolve(&trajectory)
+                .map_err(from_run(self.trajectory.as_ref(), "trajectory"))?,
         );
         notes.extend(outside_x_note(&trajectory, &vehicle));
         Ok((vehicle, trajectory, expert, notes))
@@ -279,6 +321,21 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         let file = path.display().to_string();
         let e: EnvParams = parse_toml(&read_text(&path)?, &file)?;
         e.validate_magnitudes(&file, "")?;
+        // a design for a vehicle that cannot hover has no meaning (empty input bounds)
+        let (lo, hi) = vehicle.thrust_limits();
+        let hover = vehicle.hover_thrusts(&e);
+        if let Some(f) = hover.as_slice().iter().find(|f| !(lo..=hi).contains(*f)) {
+            return Err(ConfigError::invalid(
+                &file,
+                "mass",
+                format!(
+                    "vehicle `{}` hovers with {} kg on a rotor thrust of {f:.3} N, outside its rotor limits [{lo}, {hi}] N",
+                    vehicle.name(),
+                    e.mass
+                ),
+            )
+            .into());
+        }
         e
     };
     let expert = load_expert_config(args.expert_config.as_deref())?;
@@ -320,7 +377,7 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         "u_bounds_tightened": [input.lo_tight.as_slice(), input.hi_tight.as_slice()],
     });
     if args.json {
-        println!("{}", serde_json::to_string(&doc)?);
+        crate::output::print_json(&doc)?;
     } else {
         let hover = vehicle.hover_thrusts(&e);
         let (lo, hi) = hover
@@ -334,17 +391,17 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         } else {
             format!("{lo:.3}–{hi:.3} N (rotor by rotor in --json)")
         };
-        eprintln!(
+        say!(
             "{}: {} rotors, hover thrust {each} (limits {:?} N)",
             vehicle.name(),
             vehicle.rotor_count(),
             vehicle.thrust_limits()
         );
-        eprintln!(
+        say!(
             "LQR gain K at dt_plan = {dt_plan} s (u = K x):\n{:.4}",
             plan.K
         );
-        eprintln!("use --json for every matrix");
+        say!("use --json for every matrix");
     }
     Ok(())
 }
@@ -403,6 +460,7 @@ pub struct BenchArgs {
 pub fn bench(args: &BenchArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
     let scenario = Scenario::resolve(&args.scenario)?;
+    scenario.check_for(&vehicle, &args.scenario)?;
     let setup = sama_learn::CollectSetup {
         vehicle: &vehicle,
         expert: &expert,
@@ -427,23 +485,20 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
                 .map_err(name_flag("--controllers"))
         })
         .collect::<Result<Vec<_>>>()?;
-    notes.iter().for_each(|n| eprintln!("{n}"));
+    notes.iter().for_each(|n| say!("{n}"));
     let mut rows_out = Vec::new();
     for (name, proto) in names.iter().zip(&protos) {
         let t = sama_eval::time_actions(name, proto, &setup, args.seed);
-        eprintln!(
+        say!(
             "{name:>10}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
             t.median_ms, t.mean_ms, t.sd_ms, t.min_ms, t.p99_ms, t.max_ms, t.actions
         );
         rows_out.push(t);
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string(
-                &json!({ "trajectory": trajectory.name(), "scenario": scenario.name, "controllers": rows_out })
-            )?
-        );
+        crate::output::print_json(
+            &json!({ "trajectory": trajectory.name(), "scenario": scenario.name, "controllers": rows_out }),
+        )?;
     }
     Ok(())
 }
@@ -521,6 +576,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         .flown
         .resolve(args.run.as_deref().or(args.sa_run.as_deref()))?;
     let scenario = Scenario::resolve(&args.scenario)?;
+    scenario.check_for(&vehicle, &args.scenario)?;
     let names: Vec<String> = match &args.controllers {
         Some(list) => controller_list(list)?,
         None => {
@@ -548,10 +604,17 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             } else {
                 args.run.as_deref()
             };
-            Prototype::new(name, &vehicle, &expert, run).map_err(name_flag("--controllers"))
+            Prototype::new(name, &vehicle, &expert, run).map_err(|e| match e {
+                // `sa` flies the SA run of --sa-run, which the generic message does not name
+                EvalError::Usage(_) if name == "sa" && run.is_none() => anyhow::anyhow!(
+                    "controller `sa` flies a trained SA policy: give its run directory with --sa-run DIR"
+                ),
+                e if name == "sa" && args.sa_run.is_some() => anyhow::anyhow!("--sa-run: {e}"),
+                e => name_flag("--controllers")(e),
+            })
         })
         .collect::<Result<Vec<_>>>()?;
-    notes.iter().for_each(|n| eprintln!("{n}"));
+    notes.iter().for_each(|n| say!("{n}"));
     let setup = sama_learn::CollectSetup {
         vehicle: &vehicle,
         expert: &expert,
@@ -562,32 +625,32 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
         let (row, episodes) = sama_eval::evaluate_episodes(name, proto, &setup, &seeds)?;
-        eprintln!(
+        say!(
             "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
             row.summary.ape_mean_m,
             row.summary.ape_std_m,
             100.0 * row.summary.robustness,
-            row.latent_r2
-                .map_or(String::new(), |r| format!(", R² of ẑ {r:.3}")),
+            row.latent_r2.map_or(String::new(), |r| if r.is_nan() {
+                ", no R² of ẑ (z does not vary)".to_string()
+            } else {
+                format!(", R² of ẑ {r:.3}")
+            }),
             args.episodes,
             start.elapsed().as_secs_f64()
         );
         let (bad, line) = not_robust(&seeds, &episodes);
         if !bad.is_empty() {
-            eprintln!("{:>12}  not robust: seed {line}", "");
+            say!("{:>12}  not robust: seed {line}", "");
         }
         let mut value = serde_json::to_value(&row)?;
         value["not_robust"] = bad.into();
         results.push(value);
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string(&json!({
-                "trajectory": trajectory.name(), "scenario": scenario.name,
-                "episodes": args.episodes, "results": results,
-            }))?
-        );
+        crate::output::print_json(&json!({
+            "trajectory": trajectory.name(), "scenario": scenario.name,
+            "episodes": args.episodes, "results": results,
+        }))?;
     }
     Ok(())
 }

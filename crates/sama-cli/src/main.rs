@@ -4,6 +4,15 @@
 //! stdout; human text goes to stderr. Errors on user input print one line on stderr naming the
 //! file, the field and the rule, and exit with code 2.
 
+/// `eprintln!` that does not panic when stderr cannot be written (a closed pipe, a full disk):
+/// the human text is a courtesy, and the exit code still says how the command ended.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod commands;
 mod output;
 mod reproduce;
@@ -61,7 +70,7 @@ fn main() -> ExitCode {
         Err(e) => {
             // One line: the chain of causes joined.
             let msg = format!("{e:#}").replace('\n', " ");
-            eprintln!("error: {msg}");
+            say!("error: {msg}");
             ExitCode::from(2)
         }
     }

@@ -14,6 +14,16 @@ pub fn atomic_write(
     sama_sim::io::atomic_write(path, write).map_err(anyhow::Error::msg)
 }
 
+/// Prints one JSON document and a newline on stdout. A stdout that cannot be written (a closed
+/// pipe, a full disk) is an error of the command, not a panic as `println!` would make it.
+pub fn print_json(value: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string(value)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{text}")
+        .and_then(|()| out.flush())
+        .map_err(|e| anyhow::anyhow!("stdout: cannot write the JSON document: {e}"))
+}
+
 /// A matrix as a row-major array of rows.
 pub fn rows<const R: usize, const C: usize, S: Storage<f64, Const<R>, Const<C>>>(
     m: &Matrix<f64, Const<R>, Const<C>, S>,

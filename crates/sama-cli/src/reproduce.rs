@@ -69,7 +69,7 @@ impl Lines {
 
 impl ReproduceProgress for Lines {
     fn started(&self, k: usize, n: usize, step: &Step, expected_s: f64) {
-        eprintln!(
+        say!(
             "[{:>2}/{n}] {} … (about {expected_s:.0} s) at {:.0} s",
             k + 1,
             step.describe(),
@@ -90,7 +90,7 @@ impl ReproduceProgress for Lines {
                     left_s / 60.0
                 )
             });
-        eprintln!(
+        say!(
             "[{:>2}/{n}] {}: {} at {:.0} s{}",
             k + 1,
             step.describe(),
@@ -113,7 +113,7 @@ impl ReproduceProgress for Lines {
 /// Arguments of `sama reproduce`.
 #[derive(Args, Debug)]
 pub struct ReproduceArgs {
-    /// Everything at a reduced size (5–8 min on 2 cores; `--plan` estimates each step).
+    /// Everything at a reduced size (about 6 min on 2 cores; `--plan` estimates each step).
     #[arg(long)]
     quick: bool,
     /// Directory of the reproduction (default runs/reproduce, or runs/reproduce-quick); a
@@ -123,7 +123,8 @@ pub struct ReproduceArgs {
     /// List the steps and their expected times, and stop.
     #[arg(long)]
     plan: bool,
-    /// Print the checks and the paths as JSON on stdout.
+    /// Print the checks and the paths as JSON on stdout (with --plan: the steps and their
+    /// expected times).
     #[arg(long)]
     json: bool,
 }
@@ -142,11 +143,17 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
             "runs/reproduce"
         })
     });
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!(
+            "{}: --out: exists and is not a directory (a reproduction is a directory of runs, figures and the report)",
+            out.display()
+        );
+    }
     let steps = cfg.steps();
     let expected = cfg.expected_total_s();
     if args.plan {
         for (k, s) in steps.iter().enumerate() {
-            eprintln!(
+            say!(
                 "[{:>2}/{}] {} (about {:.0} s)",
                 k + 1,
                 steps.len(),
@@ -154,16 +161,27 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
                 cfg.expected_s(s)
             );
         }
-        eprintln!(
+        say!(
             "about {:.0} min in all on a 2-core machine (the training runs go {} at a time) → {}",
             expected / 60.0,
             sama_eval::experiments::PARALLEL_RUNS,
             out.display()
         );
+        if args.json {
+            let plan: Vec<_> = steps
+                .iter()
+                .map(|s| json!({ "step": s.describe(), "expected_s": cfg.expected_s(s) }))
+                .collect();
+            crate::output::print_json(&json!({
+                "out": out.display().to_string(),
+                "steps": plan,
+                "expected_s": expected,
+            }))?;
+        }
         return Ok(());
     }
     let dir = ReproduceDir::open(&out, &cfg)?;
-    eprintln!(
+    say!(
         "sama reproduce{}: {} steps, expected about {:.0} min on a 2-core machine (finished steps are kept: run it again to continue) → {}",
         if args.quick { " --quick" } else { "" },
         steps.len(),
@@ -182,7 +200,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
                 .find(|r| r.controller == name)
                 .map_or(f64::NAN, |r| r.summary.ape_mean_m)
         };
-        eprintln!(
+        say!(
             "Table II {} + {}: expert {:.3}, rtmpc-do {:.3}, sa {:.3}, sama {:.3} m",
             col.trajectory,
             col.scenario,
@@ -193,28 +211,25 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         );
     }
     let c = &file.checks;
-    eprintln!(
+    say!(
         "ordering expert < sama ≤ rtmpc-do < sa on heart + wind: {}; sama-100-ft ≤ 1/2 of dagger's demonstrations: {}",
         if c.table2_heart_order { "holds" } else { "does not hold" },
         if c.fig3_claim { "holds" } else { "does not hold" },
     );
-    eprintln!(
+    say!(
         "done in {:.1} min (this session {:.1} min): {}",
         total_s / 60.0,
         start.elapsed().as_secs_f64() / 60.0,
         out.join("report.md").display()
     );
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string(&json!({
-                "out": out.display().to_string(),
-                "report": out.join("report.md").display().to_string(),
-                "results": out.join("results.json").display().to_string(),
-                "checks": c,
-                "wall_s": total_s,
-            }))?
-        );
+        crate::output::print_json(&json!({
+            "out": out.display().to_string(),
+            "report": out.join("report.md").display().to_string(),
+            "results": out.join("results.json").display().to_string(),
+            "checks": c,
+            "wall_s": total_s,
+        }))?;
     }
     Ok(())
 }

@@ -112,7 +112,7 @@ impl Progress for Bars {
             + &m.pi_loss.map_or(String::new(), |l| {
                 format!(", pi fine-tuned on ẑ: loss {l:.5}")
             });
-        eprintln!(
+        say!(
             "{what} {}: {} {runs}, {} {rows}, loss {:.5}, eval APE {:.4} m, robustness {:.0} %{r2}, {:.1} s so far",
             m.iteration,
             m.demos,
@@ -150,8 +150,40 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(n) = args.phase2_iterations {
         c.phase2.iterations = n;
     }
-    c.validate("--config")?;
+    let flags = args.method.is_some()
+        || args.iterations.is_some()
+        || args.demos.is_some()
+        || args.phase2_iterations.is_some();
+    let origin = match (&args.config, flags) {
+        (Some(p), false) => p.display().to_string(),
+        (Some(p), true) => format!("{} with the flags", p.display()),
+        (None, _) => "the flags on the built-in defaults".to_string(),
+    };
+    c.validate(&origin)?;
+    absolute_files(&mut c);
     Ok(c)
+}
+
+/// The vehicle, scenario and trajectory files a new run names, made absolute: the run's
+/// `config.toml` is read again by `--run DIR` and `--resume DIR`, from whatever directory
+/// those are called in. Built-in names stay names; a file that does not exist stays as given
+/// (its error comes when it is resolved).
+fn absolute_files(c: &mut TrainConfig) {
+    use sama_sim::scenario::BUILTIN_SCENARIOS;
+    use sama_sim::vehicle::BUILTIN_VEHICLES;
+    let names = |list: &[(&str, &str)]| list.iter().map(|(n, _)| n.to_string()).collect();
+    let builtins: [(&mut String, Vec<String>); 3] = [
+        (&mut c.vehicle, names(&BUILTIN_VEHICLES)),
+        (&mut c.scenario, names(&BUILTIN_SCENARIOS)),
+        (&mut c.trajectory, vec!["heart".into(), "eight".into()]),
+    ];
+    for (name, builtin) in builtins {
+        if !builtin.contains(name) {
+            if let Ok(path) = std::fs::canonicalize(&*name) {
+                *name = path.display().to_string();
+            }
+        }
+    }
 }
 
 fn default_out(c: &TrainConfig) -> PathBuf {
@@ -185,7 +217,15 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             let world = TrainWorld::resolve(&config, |_| file.clone())?;
             run.ensure_checkpoint_dir()?;
             if !run.has_phase1() && !run.has_phase2() {
-                eprintln!(
+                // a finished run whose checkpoint/ was removed: starting over would replace
+                // its weights with a new training's, which is not what resuming means
+                if run.root().join("summary.json").exists() {
+                    bail!(
+                        "{}: this run finished (summary.json), but checkpoint/ holds no iteration, so there is nothing to resume from; train it again into a new directory (`sama train --config {file} --out NEW_DIR`)",
+                        run.root().display()
+                    );
+                }
+                say!(
                     "{}: no checkpoint yet: training starts from the beginning",
                     run.root().display()
                 );
@@ -205,12 +245,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         }
     };
     if let Some(note) = crate::commands::outside_x_note(&world.trajectory, &world.vehicle) {
-        eprintln!("{note}");
+        say!("{note}");
     }
     let setup = world.setup(&config);
     let (scenario, trajectory) = (&world.scenario, &world.trajectory);
     let p1 = &config.phase1;
-    eprintln!(
+    say!(
         "Phase 1: {} on {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
         p1.method,
         trajectory.name(),
@@ -227,12 +267,20 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         let frozen = match p2.first_finetune_iteration() {
             None => "pi and mu frozen".to_string(),
             Some(f) => format!(
-                "mu frozen, pi fine-tuned on ẑ in the last {} (iterations {f}…{})",
+                "mu frozen, pi fine-tuned on ẑ in the last {} (iterations {f}…{}{})",
                 p2.iterations - f,
-                p2.iterations - 1
+                p2.iterations - 1,
+                if p2.iterations - f < p2.finetune_iterations {
+                    format!(
+                        "; phase2.finetune_iterations = {} asks for more, but iteration 0 trains phi alone",
+                        p2.finetune_iterations
+                    )
+                } else {
+                    String::new()
+                }
             ),
         };
-        eprintln!(
+        say!(
             "then Phase 2: phi (history rows: {}{}) from {} × {} rollouts in `{}`, {frozen}",
             p2.phi_input.as_str(),
             if p2.phi_skip {
@@ -245,7 +293,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             scenario.name
         );
     } else if args.phase >= 2 && !adaptive {
-        eprintln!("Phase 2 skipped: an SA policy has no latent to estimate");
+        say!("Phase 2 skipped: an SA policy has no latent to estimate");
     }
     let start = Instant::now();
     let trained = sama_eval::train::train(&mut run, &config, phase2, None, &Bars::new())?;
@@ -301,7 +349,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         "controller": controller,
     });
     run.write_summary(&summary)?;
-    eprintln!(
+    say!(
         "done: {} (Phase 1 {:.1} s{}, this session {:.1} s)",
         run.root().display(),
         phase1_s,
@@ -311,7 +359,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         },
         start.elapsed().as_secs_f64()
     );
-    eprintln!(
+    say!(
         "final evaluation over {} realizations of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %",
         eval.episodes,
         scenario.name,
@@ -325,7 +373,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         100.0 * eval.robustness
     );
     if let Some(s) = &eval_sama {
-        eprintln!(
+        say!(
             "                 sama (ẑ from phi): APE {:.4} ± {:.4} m, robustness {:.0} %, R² of ẑ {:.3}",
             s.eval.ape_mean_m,
             s.eval.ape_std_m,
@@ -338,13 +386,13 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         .iter()
         .find(|(t, _)| *t == config.trajectory)
         .map_or("wind", |(_, s)| s);
-    eprintln!(
+    say!(
         "next: sama simulate --controller {controller} --run {} --trajectory {} --scenario {scenario}",
         run.root().display(),
         config.trajectory
     );
     if args.json {
-        println!("{}", serde_json::to_string(&summary)?);
+        crate::output::print_json(&summary)?;
     }
     Ok(())
 }

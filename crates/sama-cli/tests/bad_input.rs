@@ -373,3 +373,108 @@ fn a_bad_name_in_a_training_config_names_the_file_and_leaves_no_run() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn a_scaled_entry_must_still_be_a_vehicle() {
+    // `set = { mass = 1.3e10 }` is refused on its own; the same mass as a factor only with
+    // the vehicle that it multiplies
+    let dir = scratch("scale_huge");
+    let path = dir.join("heavy.toml");
+    let text = "name = \"heavy\"\ndescription = \"x\"\n[base]\nranges = \"nominal\"\nswitch_probability = 0.0\ninitial = \"nominal\"\n[[regions]]\ndescription = \"everywhere\"\nnormal = [1.0, 0.0, 0.0]\noffset_m = 100.0\nscale_nominal = { mass = 1e10 }\n";
+    std::fs::write(&path, text).unwrap();
+    expect_error(
+        &["simulate", "--scenario", path.to_str().unwrap()],
+        &[
+            "heavy.toml",
+            "regions[0].scale_nominal.mass",
+            "vehicle `hexacopter`",
+            "must be in [1e-3, 1e4] kg, got 1.3e10",
+        ],
+    );
+}
+
+#[test]
+fn inspect_refuses_a_parameter_vector_the_vehicle_cannot_hover() {
+    let dir = scratch("inspect_heavy");
+    let path = dir.join("heavy.toml");
+    let e = "mass = 50.0\njx = 8e-3\njy = 8e-3\njz = 1.2e-2\ncdv = 0.1\ncdw = 1e-4\narm = 0.2\nfext_x = 0.0\nfext_y = 0.0\nfext_z = 0.0\ntext_x = 0.0\ntext_y = 0.0\ntext_z = 0.0\n";
+    std::fs::write(&path, e).unwrap();
+    expect_error(
+        &["inspect", "--params", path.to_str().unwrap()],
+        &[
+            "heavy.toml",
+            "field `mass`",
+            "81.750 N",
+            "rotor limits [0, 8] N",
+        ],
+    );
+    // the same vector at a mass it can hover with is inspected
+    std::fs::write(&path, e.replace("mass = 50.0", "mass = 1.3")).unwrap();
+    let out = sama(&["inspect", "--params", path.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn the_log_may_not_overwrite_an_input_of_the_same_command() {
+    let dir = scratch("out_is_input");
+    let path = dir.join("line.csv");
+    let text = "t,px,py,pz\n0,0,0,1\n1,0.5,0,1\n2,1,0,1\n";
+    std::fs::write(&path, text).unwrap();
+    let p = path.to_str().unwrap();
+    expect_error(
+        &["simulate", "--trajectory", p, "--out", p],
+        &["--out", "line.csv", "--trajectory"],
+    );
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+}
+
+#[test]
+fn missing_fields_and_rotor_entries_are_named_where_they_are() {
+    let dir = scratch("missing_field");
+    let path = dir.join("s.toml");
+    std::fs::write(&path, "name = \"x\"\n").unwrap();
+    expect_error(
+        &["simulate", "--scenario", path.to_str().unwrap()],
+        &["s.toml:1: missing field `base`"],
+    );
+    let path = vehicle_with(
+        "rotor_field",
+        (
+            "{ angle_deg = 60.0, spin = -1 }",
+            "{ angle_deg = 60.0, spin = -1, x = 2 }",
+        ),
+    );
+    expect_error(
+        &["inspect", "--vehicle", &path],
+        &["field `rotors[1].x`", "unknown field `x`"],
+    );
+}
+
+#[test]
+fn eval_names_the_flag_an_sa_policy_comes_from() {
+    expect_error(
+        &["eval", "--controllers", "sa", "--episodes", "1"],
+        &["controller `sa`", "--sa-run DIR"],
+    );
+}
+
+#[test]
+fn a_stdout_that_cannot_be_written_is_an_error_not_a_panic() {
+    let Ok(full) = std::fs::File::create("/dev/full") else {
+        return; // not Linux: there is no always-full device to write to
+    };
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sama"))
+        .args(["simulate", "--json"])
+        .current_dir(common::repo_root())
+        .stdout(full)
+        .output()
+        .expect("sama runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("error: stdout: cannot write"), "{err}");
+}

@@ -13,6 +13,7 @@ use common::{json, repo_root, sama, scratch};
 
 const SMALL: &str = r#"
 seed = 3
+vehicle = "configs/vehicles/hexacopter.toml"
 [phase1]
 method = "sama-25"
 iterations = 2
@@ -451,6 +452,25 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
 
     // a run directory with the straight run's weights and an edit of its config.toml
     let text = std::fs::read_to_string(straight.join("config.toml")).unwrap();
+    // the vehicle file, named relative to where it was trained, is kept by its absolute path,
+    // so the run flies from another directory
+    let vehicle =
+        std::fs::canonicalize(repo_root().join("configs/vehicles/hexacopter.toml")).unwrap();
+    assert!(
+        text.contains(&format!("vehicle = \"{}\"", vehicle.display())),
+        "{text}"
+    );
+    let elsewhere = Command::new(env!("CARGO_BIN_EXE_sama"))
+        .args(["simulate", "--controller", "sama-true-z", "--run"])
+        .arg(std::fs::canonicalize(&straight).unwrap())
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert!(
+        elsewhere.status.success(),
+        "{}",
+        String::from_utf8_lossy(&elsewhere.stderr)
+    );
     let with_config = |name: &str, from: &str, to: &str| {
         let dir = root.join(name);
         std::fs::create_dir_all(&dir).unwrap();
@@ -560,5 +580,43 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     bad_resume(
         &dir,
         &["phase2.json", "field `data`", "lists 0 rollout files"],
+    );
+
+    // a finished run whose checkpoint/ is gone is not trained again over its weights
+    let finished = root.join("no-checkpoint");
+    std::fs::create_dir_all(&finished).unwrap();
+    for f in [
+        "config.toml",
+        "weights.safetensors",
+        "metrics.jsonl",
+        "summary.json",
+    ] {
+        std::fs::copy(straight.join(f), finished.join(f)).unwrap();
+    }
+    let weights = std::fs::read(finished.join("weights.safetensors")).unwrap();
+    bad_resume(
+        &finished,
+        &["this run finished", "nothing to resume", "--out NEW_DIR"],
+    );
+    assert_eq!(
+        std::fs::read(finished.join("weights.safetensors")).unwrap(),
+        weights
+    );
+
+    // a config.toml that names another phi input than its weights were trained with
+    assert!(
+        text.contains("phi_skip = true"),
+        "the default phi has the skip path"
+    );
+    let other_phi = with_config("other-phi", "phi_skip = true", "phi_skip = false");
+    bad(
+        &[
+            "simulate",
+            "--controller",
+            "sama",
+            "--run",
+            other_phi.to_str().unwrap(),
+        ],
+        &["config.toml", "phi_skip = false", "phi_skip = true"],
     );
 }

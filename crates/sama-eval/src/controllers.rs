@@ -145,6 +145,32 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
                 ),
             ));
         }
+        // and they must read the inputs it names: the weights fly as their own metadata says,
+        // so a config that names others would misreport them
+        let p2 = &config.phase2;
+        let mismatch = if w.ref_frame != config.phase1.ref_frame {
+            Some(format!(
+                "phase1.ref_frame is `{}`, but {file} was trained with `{}`",
+                config.phase1.ref_frame.as_str(),
+                w.ref_frame.as_str()
+            ))
+        } else {
+            w.phi.as_ref().and_then(|phi| {
+                let (input, skip) = (w.phi_input, phi.skip.is_some());
+                (input != p2.phi_input || skip != p2.phi_skip).then(|| {
+                    format!(
+                        "phase2.phi_input `{}` and phi_skip = {}, but {file}'s phi reads `{}` \
+                         with phi_skip = {skip}",
+                        p2.phi_input.as_str(),
+                        p2.phi_skip,
+                        input.as_str()
+                    )
+                })
+            })
+        };
+        if let Some(rule) = mismatch {
+            return Err(EvalError::file(&run.config_path(), rule));
+        }
     }
     Ok((bytes, file))
 }

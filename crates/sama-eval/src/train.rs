@@ -79,8 +79,8 @@ impl TrainWorld {
         Self::resolve(config, |_| "the training config".to_string())
     }
 
-    /// [`TrainWorld::new`], a name that is neither built in nor a file reported as a bad
-    /// field of `origin(field)`, where the field's value came from (a config file, a flag).
+    /// [`TrainWorld::new`], a name that is neither built in nor a readable file reported as a
+    /// bad field of `origin(field)`, where the field's value came from (a config file, a flag).
     pub fn resolve(
         config: &TrainConfig,
         origin: impl Fn(&str) -> String,
@@ -88,15 +88,21 @@ impl TrainWorld {
         let named = |field: &'static str| {
             let origin = &origin;
             move |e: ConfigError| match e {
-                ConfigError::UnknownName { .. } => {
+                // a name that is no built-in or a file that cannot be read: the error names
+                // where the name came from (a run's `config.toml` names a file relative to the
+                // directory it was trained in, as runs made before session 29 do)
+                ConfigError::UnknownName { .. } | ConfigError::Io { .. } => {
                     ConfigError::invalid(&origin(field), field, e.to_string())
                 }
                 e => e,
             }
         };
+        let vehicle = Vehicle::resolve(&config.vehicle).map_err(named("vehicle"))?;
+        let scenario = Scenario::resolve(&config.scenario).map_err(named("scenario"))?;
+        scenario.check_for(&vehicle, &config.scenario)?;
         Ok(TrainWorld {
-            vehicle: Vehicle::resolve(&config.vehicle).map_err(named("vehicle"))?,
-            scenario: Scenario::resolve(&config.scenario).map_err(named("scenario"))?,
+            vehicle,
+            scenario,
             trajectory: Trajectory::resolve(&config.trajectory).map_err(named("trajectory"))?,
         })
     }

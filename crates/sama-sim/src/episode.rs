@@ -126,7 +126,7 @@ pub struct EpisodeSummary {
     pub steps: usize,
     /// Average position error: mean of ‖p − p_ref‖ over the steps simulated [m].
     pub ape_m: f64,
-    /// Largest position error [m].
+    /// Largest position error [m], the one that ended a diverged episode included.
     pub max_error_m: f64,
     /// Steps at which the state was outside the state constraint set X.
     pub violations: usize,
@@ -179,6 +179,9 @@ pub fn run_episode(
         let reference = trajectory.sample(t);
         let err = (state.position_world - reference.position_world).norm();
         if err > config.max_position_error_m {
+            // The error that ended the episode is its largest; the APE stays the mean over
+            // the steps the controller flew (this state was never handed to it).
+            max_err = max_err.max(err);
             end = EpisodeEnd::Diverged {
                 step: k,
                 reason: DivergeReason::PositionErrorExceeded,

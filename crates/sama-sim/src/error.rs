@@ -93,10 +93,24 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
         let start = e.span().map_or(0, |s| s.start.min(text.len()));
         let line = text[..start].matches('\n').count() + 1;
         let message = e.message().trim().replace('\n', " ");
+        // a missing field's span is the table that lacks it, which the message completes
+        // (its header's span; the top level's is empty, and names no field)
+        let field = if message.starts_with("missing field") {
+            let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+            e.span()
+                .filter(|s| !s.is_empty())
+                .and_then(|_| text[..line_end].lines().rev().find_map(table_header))
+        } else {
+            // a key's value, or a whole table (`[regions]` where `[[regions]]` belongs)
+            toml_field_at(text, start).or_else(|| {
+                let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+                text[..line_end].lines().last().and_then(table_header)
+            })
+        };
         ConfigError::Parse {
             file: file.to_string(),
             line,
-            message: match toml_field_at(text, start) {
+            message: match field {
                 Some(field) => format!("field `{field}`: {message}"),
                 None => message,
             },
@@ -113,8 +127,12 @@ fn toml_field_at(text: &str, offset: usize) -> Option<String> {
     let line_start = text.get(..offset)?.rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
     let before = &text[line_start..offset];
-    // The keys of the line before the offset, one per inline-table depth.
+    // The keys of the line before the offset, one per inline-table depth; a line that is an
+    // inline-table entry of a multi-line array starts from that entry's path.
     let mut keys: Vec<String> = Vec::new();
+    if before.trim_start().starts_with('{') {
+        keys.push(array_entry(text, line_start)?);
+    }
     let mut depth = 0usize;
     let mut in_array = 0usize;
     let mut token = String::new();
@@ -173,6 +191,29 @@ fn toml_field_at(text: &str, offset: usize) -> Option<String> {
         Some(h) => format!("{h}.{}", keys.join(".")),
         None => keys.join("."),
     })
+}
+
+/// `key[i]` for a line (starting at `line_start`) that is entry i of a multi-line array of
+/// inline tables, one entry per line as the vehicle files write `rotors`: the nearest line
+/// above that opens the array (`key = [`), and the entry lines between.
+fn array_entry(text: &str, line_start: usize) -> Option<String> {
+    let mut entries = 0;
+    for line in text[..line_start].lines().rev() {
+        let l = line.trim();
+        if l.starts_with('{') {
+            entries += 1;
+        } else if let Some(key) = l
+            .strip_suffix('[')
+            .and_then(|l| l.trim_end().strip_suffix('='))
+        {
+            let key = key.trim();
+            return (!key.is_empty() && key.chars().all(is_bare_key_char))
+                .then(|| format!("{key}[{entries}]"));
+        } else if !(l.is_empty() || l.starts_with('#')) {
+            return None;
+        }
+    }
+    None
 }
 
 /// The name of a `[table]` or `[[array.of.tables]]` header line, or `None` for any other line.
@@ -261,6 +302,11 @@ mod tests {
         // A continuation line of a multi-line array shows no key.
         assert_eq!(field(arrays, "\"z\""), None);
         assert_eq!(field("a = 1 # b = 2", "2"), None);
+        // Inline tables as the entries of a multi-line array, one per line.
+        let rotors = "rotors = [\n  { angle_deg = 0.0, spin = 1 },\n  # the second\n  { angle_deg = 60.0, spin = 1.5, x = 2 },\n]\n";
+        assert_eq!(field(rotors, "1.5").as_deref(), Some("rotors[1].spin"));
+        assert_eq!(field(rotors, "x = 2").as_deref(), Some("rotors[1].x"));
+        assert_eq!(field(rotors, "0.0").as_deref(), Some("rotors[0].angle_deg"));
     }
 
     #[derive(Debug, serde::Deserialize)]
@@ -290,5 +336,16 @@ mod tests {
             unknown.starts_with("c.toml:4: field `phase1.epoch`: unknown field `epoch`"),
             "{unknown}"
         );
+        // A missing field names the table that lacks it, or none at the top level.
+        assert_eq!(
+            err("seed = 0\n[phase1]\n"),
+            "c.toml:2: field `phase1`: missing field `epochs`"
+        );
+        assert_eq!(
+            err("seed = 0\nphase1 = 3\n"),
+            "c.toml:2: field `phase1`: invalid type: integer `3`, expected struct Inner"
+        );
+        let top = err("[phase1]\nepochs = 1\n");
+        assert!(top.starts_with("c.toml:1: missing field `seed`"), "{top}");
     }
 }

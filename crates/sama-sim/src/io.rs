@@ -14,13 +14,22 @@ pub fn atomic_write(
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    let file = std::fs::File::create(&tmp)
-        .map_err(|e| format!("{}: cannot create: {e}", tmp.display()))?;
+    // the errors name the file the user asked for; the temporary beside it is ours
+    let file = std::fs::File::create(&tmp).map_err(|e| {
+        format!(
+            "{}: cannot create (as {}): {e}",
+            path.display(),
+            tmp.display()
+        )
+    })?;
     let mut w = std::io::BufWriter::new(file);
     write(&mut w)
         .and_then(|_| w.flush())
         .and_then(|_| w.get_ref().sync_all())
-        .map_err(|e| format!("{}: cannot write: {e}", tmp.display()))?;
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            format!("{}: cannot write: {e}", path.display())
+        })?;
     drop(w);
     std::fs::rename(&tmp, path)
         .map_err(|e| format!("{}: cannot rename into place: {e}", path.display()))

@@ -225,6 +225,32 @@ impl Scenario {
         Ok(())
     }
 
+    /// Checks the regions against `vehicle`: a `scale_nominal` entry multiplies the vehicle's
+    /// nominal value, so whether the result is a mass, inertia or arm a vehicle can have
+    /// ([`EnvParams::validate_magnitudes`], the rule `set` entries meet on their own) is known
+    /// only here. `file` names the scenario in errors.
+    pub fn check_for(&self, vehicle: &Vehicle, file: &str) -> Result<(), ConfigError> {
+        let nominal = vehicle.nominal_params().to_array();
+        for (k, r) in self.regions.iter().enumerate() {
+            let mut e = nominal;
+            r.apply(&mut e, &nominal);
+            EnvParams::from_array(e)
+                .validate_magnitudes(file, &format!("regions[{k}].scale_nominal."))
+                .map_err(|err| match err {
+                    ConfigError::Invalid { file, field, rule } => ConfigError::Invalid {
+                        file,
+                        field,
+                        rule: format!(
+                            "factor × the nominal value of vehicle `{}`: {rule}",
+                            vehicle.name()
+                        ),
+                    },
+                    other => other,
+                })?;
+        }
+        Ok(())
+    }
+
     /// The ranges the base process draws from, for `vehicle`.
     pub fn base_ranges(&self, vehicle: &Vehicle) -> ParamRanges {
         match self.base.ranges {

@@ -121,6 +121,10 @@ fn falling_away_ends_the_episode_at_the_safety_bound() {
         other => panic!("expected a divergence, got {other:?}"),
     }
     assert!(ep.summary.violations > 0, "z < 0 leaves the flight space");
+    // The error that ended it is the largest; the APE is over the steps flown before it.
+    let bound = EpisodeConfig::default().max_position_error_m;
+    assert!(ep.summary.max_error_m > bound, "{}", ep.summary.max_error_m);
+    assert!(ep.summary.ape_m < bound);
 }
 
 #[test]
