@@ -14,6 +14,8 @@ use sama_eval::{EvalError, Prototype};
 use sama_learn::policy::latent_r2;
 use sama_learn::RunDir;
 use sama_sim::error::{parse_toml, read_text};
+use sama_sim::trajectory::BUILTIN_TRAJECTORIES;
+use sama_sim::vehicle::BUILTIN_VEHICLES;
 use sama_sim::{
     run_episode, write_csv, ConfigError, EnvParams, Environment, EpisodeConfig, EpisodeEnd,
     EpisodeSummary, Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
@@ -72,31 +74,44 @@ struct SimulateSummary {
 /// `sama simulate`: one episode.
 pub fn simulate(args: &SimulateArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
-    let scenario = Scenario::resolve(&args.scenario)?;
-    scenario.check_for(&vehicle, &args.scenario)?;
+    let scenario = Scenario::resolve_for(&args.scenario, &vehicle)?;
     let proto = Prototype::new(&args.controller, &vehicle, &expert, args.run.as_deref())
         .map_err(name_flag("--controller"))?;
     notes.iter().for_each(|n| say!("{n}"));
     if let Some(path) = &args.out {
         sama_sim::io::check_target(path).map_err(anyhow::Error::msg)?;
-        let inputs = [
-            (
-                "--trajectory",
-                args.flown.trajectory.as_deref().map(Path::new),
-            ),
-            ("--vehicle", args.flown.vehicle.as_deref().map(Path::new)),
-            ("--expert-config", args.flown.expert_config.as_deref()),
-            ("--scenario", Some(Path::new(&args.scenario))),
-        ];
-        if let Ok(out) = std::fs::canonicalize(path) {
-            for (flag, input) in inputs {
-                if input.and_then(|p| std::fs::canonicalize(p).ok()).as_ref() == Some(&out) {
-                    anyhow::bail!(
-                        "--out: {} is the file given as {flag}; write the log to another path",
-                        path.display()
-                    );
-                }
+        let mut inputs: Vec<(&str, PathBuf)> = [
+            ("--trajectory", args.flown.trajectory.as_deref()),
+            ("--vehicle", args.flown.vehicle.as_deref()),
+            ("--scenario", Some(args.scenario.as_str())),
+        ]
+        .into_iter()
+        .filter_map(|(flag, p)| Some((flag, PathBuf::from(p?))))
+        .chain(
+            args.flown
+                .expert_config
+                .clone()
+                .map(|p| ("--expert-config", p)),
+        )
+        .collect();
+        if let Some(dir) = args.run.as_deref() {
+            let config = RunDir::open(dir)?.1;
+            inputs.push(("the run's trajectory", config.trajectory.into()));
+            inputs.push(("the run's vehicle", config.vehicle.into()));
+            for f in [
+                "config.toml",
+                "weights.safetensors",
+                "metrics.jsonl",
+                "summary.json",
+            ] {
+                inputs.push(("--run", dir.join(f)));
             }
+        }
+        if let Some((what, _)) = inputs.iter().find(|(_, p)| same_file(p, path)) {
+            anyhow::bail!(
+                "--out: {} is a file this command reads ({what}); write the log to another path",
+                path.display()
+            );
         }
     }
     let mut controller = proto.make();
@@ -193,6 +208,14 @@ fn name_flag(flag: &'static str) -> impl Fn(EvalError) -> anyhow::Error {
     }
 }
 
+/// Whether `a` and `b` are the same existing file, however each is spelled.
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!(
+        (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+        (Ok(a), Ok(b)) if a == b
+    )
+}
+
 /// What a command flies: the vehicle, trajectory and expert settings named by flags, else by
 /// the run's `config.toml` (what its policy was trained on), else the built-in defaults. A
 /// flag that differs from the run's is flown, with a note on stderr.
@@ -225,19 +248,23 @@ impl FlownArgs {
         };
         let mut notes = Vec::new();
         // a new run names its files by their absolute paths, a flag as the user typed it
-        let same = |a: &str, b: &str| {
-            a == b
-                || matches!(
-                    (std::fs::canonicalize(a), std::fs::canonicalize(b)),
-                    (Ok(a), Ok(b)) if a == b
-                )
-        };
+        let same = |a: &str, b: &str| a == b || same_file(Path::new(a), Path::new(b));
         let mut pick = |flag: Option<&str>, field: &str, of_run: Option<&str>, default: &str| {
             if let (Some(flag), Some(of_run), Some(dir)) = (flag, of_run, run) {
                 if !same(flag, of_run) {
                     notes.push(format!(
                         "note: {} was trained with {field} `{of_run}`; flying `{flag}` (--{field})",
                         dir.display()
+                    ));
+                }
+            }
+            if let (None, Some(of_run), Some(dir)) = (flag, of_run, run) {
+                let builtin = BUILTIN_VEHICLES.iter().any(|(n, _)| *n == of_run)
+                    || BUILTIN_TRAJECTORIES.contains(&of_run);
+                if !builtin && Path::new(of_run).is_relative() {
+                    notes.push(format!(
+                        "note: {} names its {field} file `{of_run}` relative to where it was trained (a run made before sama named such files by absolute path); read from the current directory",
+                        dir.join("config.toml").display()
                     ));
                 }
             }
@@ -249,10 +276,15 @@ impl FlownArgs {
                 (None, Some(dir)) => Some(dir.join("config.toml").display().to_string()),
                 _ => None,
             };
+            // (as `sama train --resume` does, TrainWorld::resolve; an error inside the named
+            // file names that file already)
             move |e: ConfigError| -> anyhow::Error {
-                match file {
-                    Some(file) => ConfigError::invalid(&file, field, e.to_string()).into(),
-                    None => e.into(),
+                match (file, e) {
+                    (
+                        Some(file),
+                        e @ (ConfigError::UnknownName { .. } | ConfigError::Io { .. }),
+                    ) => ConfigError::invalid(&file, field, e.to_string()).into(),
+                    (_, e) => e.into(),
                 }
             }
         };
@@ -459,8 +491,7 @@ pub struct BenchArgs {
 /// thread (paper Table III).
 pub fn bench(args: &BenchArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
-    let scenario = Scenario::resolve(&args.scenario)?;
-    scenario.check_for(&vehicle, &args.scenario)?;
+    let scenario = Scenario::resolve_for(&args.scenario, &vehicle)?;
     let setup = sama_learn::CollectSetup {
         vehicle: &vehicle,
         expert: &expert,
@@ -575,8 +606,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args
         .flown
         .resolve(args.run.as_deref().or(args.sa_run.as_deref()))?;
-    let scenario = Scenario::resolve(&args.scenario)?;
-    scenario.check_for(&vehicle, &args.scenario)?;
+    let scenario = Scenario::resolve_for(&args.scenario, &vehicle)?;
     let names: Vec<String> = match &args.controllers {
         Some(list) => controller_list(list)?,
         None => {

@@ -166,22 +166,30 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
 
 /// The vehicle, scenario and trajectory files a new run names, made absolute: the run's
 /// `config.toml` is read again by `--run DIR` and `--resume DIR`, from whatever directory
-/// those are called in. Built-in names stay names; a file that does not exist stays as given
-/// (its error comes when it is resolved).
+/// those are called in. Built-in names stay names; a name that is no file stays as given (its
+/// error comes when it is resolved), and so does a path that is not UTF-8. A symbolic link
+/// stays the link (`std::path::absolute`, not `canonicalize`).
 fn absolute_files(c: &mut TrainConfig) {
     use sama_sim::scenario::BUILTIN_SCENARIOS;
+    use sama_sim::trajectory::BUILTIN_TRAJECTORIES;
     use sama_sim::vehicle::BUILTIN_VEHICLES;
-    let names = |list: &[(&str, &str)]| list.iter().map(|(n, _)| n.to_string()).collect();
-    let builtins: [(&mut String, Vec<String>); 3] = [
+    fn names(list: &[(&'static str, &'static str)]) -> Vec<&'static str> {
+        list.iter().map(|(n, _)| *n).collect()
+    }
+    let fields: [(&mut String, Vec<&str>); 3] = [
         (&mut c.vehicle, names(&BUILTIN_VEHICLES)),
         (&mut c.scenario, names(&BUILTIN_SCENARIOS)),
-        (&mut c.trajectory, vec!["heart".into(), "eight".into()]),
+        (&mut c.trajectory, BUILTIN_TRAJECTORIES.to_vec()),
     ];
-    for (name, builtin) in builtins {
-        if !builtin.contains(name) {
-            if let Ok(path) = std::fs::canonicalize(&*name) {
-                *name = path.display().to_string();
-            }
+    for (name, builtin) in fields {
+        if builtin.contains(&name.as_str()) || !Path::new(name.as_str()).is_file() {
+            continue;
+        }
+        if let Some(abs) = std::path::absolute(name.as_str())
+            .ok()
+            .and_then(|p| p.to_str().map(str::to_string))
+        {
+            *name = abs;
         }
     }
 }
@@ -215,14 +223,15 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                 );
             }
             let world = TrainWorld::resolve(&config, |_| file.clone())?;
-            run.ensure_checkpoint_dir()?;
             if !run.has_phase1() && !run.has_phase2() {
-                // a finished run whose checkpoint/ was removed: starting over would replace
-                // its weights with a new training's, which is not what resuming means
-                if run.root().join("summary.json").exists() {
+                // a finished run, or one with weights whose checkpoint/ was removed: starting
+                // over would replace its weights with a new training's, which is not resuming
+                let finished = run.summary_path().exists();
+                if finished || (run.weights_path().exists() && !run.has_checkpoint_dir()) {
                     bail!(
-                        "{}: this run finished (summary.json), but checkpoint/ holds no iteration, so there is nothing to resume from; train it again into a new directory (`sama train --config {file} --out NEW_DIR`)",
-                        run.root().display()
+                        "{}: this run {}, but checkpoint/ holds no iteration, so there is nothing to resume from; train it again into a new directory (`sama train --config {file} --out NEW_DIR`)",
+                        run.root().display(),
+                        if finished { "finished (summary.json)" } else { "has weights" }
                     );
                 }
                 say!(
@@ -230,6 +239,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
                     run.root().display()
                 );
             }
+            run.ensure_checkpoint_dir()?;
             (run, config, world)
         }
         None => {

@@ -462,11 +462,14 @@ fn eval_names_the_flag_an_sa_policy_comes_from() {
     );
 }
 
+#[cfg(target_os = "linux")]
 #[test]
 fn a_stdout_that_cannot_be_written_is_an_error_not_a_panic() {
-    let Ok(full) = std::fs::File::create("/dev/full") else {
-        return; // not Linux: there is no always-full device to write to
-    };
+    // Linux's always-full device (opened, never created)
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .expect("/dev/full on Linux");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_sama"))
         .args(["simulate", "--json"])
         .current_dir(common::repo_root())

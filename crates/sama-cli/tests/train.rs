@@ -454,11 +454,12 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     let text = std::fs::read_to_string(straight.join("config.toml")).unwrap();
     // the vehicle file, named relative to where it was trained, is kept by its absolute path,
     // so the run flies from another directory
-    let vehicle =
-        std::fs::canonicalize(repo_root().join("configs/vehicles/hexacopter.toml")).unwrap();
-    assert!(
-        text.contains(&format!("vehicle = \"{}\"", vehicle.display())),
-        "{text}"
+    let stored: toml::Value = toml::from_str(&text).unwrap();
+    let stored = Path::new(stored["vehicle"].as_str().unwrap());
+    assert!(stored.is_absolute(), "{}", stored.display());
+    assert_eq!(
+        std::fs::canonicalize(stored).unwrap(),
+        std::fs::canonicalize(repo_root().join("configs/vehicles/hexacopter.toml")).unwrap()
     );
     let elsewhere = Command::new(env!("CARGO_BIN_EXE_sama"))
         .args(["simulate", "--controller", "sama-true-z", "--run"])
@@ -470,6 +471,37 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         elsewhere.status.success(),
         "{}",
         String::from_utf8_lossy(&elsewhere.stderr)
+    );
+    // the same file named as the user types it is no other vehicle: no note
+    let same = sama(&[
+        "simulate",
+        "--controller",
+        "sama-true-z",
+        "--run",
+        straight.to_str().unwrap(),
+        "--vehicle",
+        "configs/vehicles/hexacopter.toml",
+    ]);
+    let err = String::from_utf8_lossy(&same.stderr);
+    assert!(same.status.success(), "{err}");
+    assert!(!err.contains("note:"), "{err}");
+    // the log may not replace a file of the run it flies
+    let config_before = std::fs::read(straight.join("config.toml")).unwrap();
+    bad(
+        &[
+            "simulate",
+            "--controller",
+            "sama-true-z",
+            "--run",
+            straight.to_str().unwrap(),
+            "--out",
+            straight.join("config.toml").to_str().unwrap(),
+        ],
+        &["--out", "a file this command reads (--run)"],
+    );
+    assert_eq!(
+        std::fs::read(straight.join("config.toml")).unwrap(),
+        config_before
     );
     let with_config = |name: &str, from: &str, to: &str| {
         let dir = root.join(name);

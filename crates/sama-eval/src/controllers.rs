@@ -112,7 +112,7 @@ impl Prototype {
 /// The learned controller that a run's weights fly: `sama` when they hold phi, `sama-true-z`
 /// with an encoder mu alone (a Phase-1 run), `sa` without a latent (an SA run).
 pub fn learned_controller(run: &Path) -> Result<&'static str, EvalError> {
-    let (bytes, file) = policy_bytes("sama", Some(run))?;
+    let (bytes, file) = policy_bytes("a learned controller", Some(run))?;
     let w = PolicyWeights::from_safetensors(&bytes, &file, None).map_err(LearnError::from)?;
     Ok(match (w.phi.is_some(), w.n_latent() > 0) {
         (true, _) => "sama",
@@ -145,8 +145,8 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
                 ),
             ));
         }
-        // and they must read the inputs it names: the weights fly as their own metadata says,
-        // so a config that names others would misreport them
+        // and read the inputs it names (phi's only where phi flies): the weights fly as their
+        // own metadata says, so a config that names others would misreport them
         let p2 = &config.phase2;
         let mismatch = if w.ref_frame != config.phase1.ref_frame {
             Some(format!(
@@ -155,7 +155,7 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
                 w.ref_frame.as_str()
             ))
         } else {
-            w.phi.as_ref().and_then(|phi| {
+            w.phi.as_ref().filter(|_| name == "sama").and_then(|phi| {
                 let (input, skip) = (w.phi_input, phi.skip.is_some());
                 (input != p2.phi_input || skip != p2.phi_skip).then(|| {
                     format!(

@@ -98,8 +98,8 @@ impl TrainWorld {
             }
         };
         let vehicle = Vehicle::resolve(&config.vehicle).map_err(named("vehicle"))?;
-        let scenario = Scenario::resolve(&config.scenario).map_err(named("scenario"))?;
-        scenario.check_for(&vehicle, &config.scenario)?;
+        let scenario =
+            Scenario::resolve_for(&config.scenario, &vehicle).map_err(named("scenario"))?;
         Ok(TrainWorld {
             vehicle,
             scenario,

@@ -367,6 +367,11 @@ impl RunDir {
         self.checkpoint_dir().join("phase2.json").exists()
     }
 
+    /// Whether `checkpoint/` is there ([`RunDir::create`] makes it before anything else).
+    pub fn has_checkpoint_dir(&self) -> bool {
+        self.checkpoint_dir().is_dir()
+    }
+
     fn checkpoint_dir(&self) -> PathBuf {
         self.root.join("checkpoint")
     }

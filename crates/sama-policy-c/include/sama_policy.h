@@ -79,6 +79,16 @@ extern "C" {
 #define SAMA_ERR_LEN (-5)    /* an array is shorter than n_latent or n_act */
 #define SAMA_ERR_NO_PHI (-6) /* a phi function on a policy without phi (Phase 1 or SA) */
 
+/* 8-byte alignment of the opaque storage on every target: a uint64_t member alone gives only 4
+ * on i386 (System V), where init would then answer SAMA_ERR_ALIGN. */
+#if defined(__cplusplus) && __cplusplus >= 201103L
+#define SAMA_ALIGN8 alignas(8)
+#elif defined(__STDC_VERSION__) && __STDC_VERSION__ >= 201112L
+#define SAMA_ALIGN8 _Alignas(8)
+#else
+#define SAMA_ALIGN8 /* before C11 / C++11: the uint64_t member's alignment */
+#endif
+
 /* Opaque storage; the sizes are checked against the Rust types when the library is built. */
 #define SAMA_POLICY_STORAGE 1024
 #define SAMA_HISTORY_STORAGE (46 * 1024)
@@ -86,14 +96,14 @@ extern "C" {
 typedef struct sama_policy {
   union {
     uint64_t align_;
-    unsigned char bytes_[SAMA_POLICY_STORAGE];
+    SAMA_ALIGN8 unsigned char bytes_[SAMA_POLICY_STORAGE];
   } opaque_;
 } sama_policy_t;
 
 typedef struct sama_history {
   union {
     uint64_t align_;
-    unsigned char bytes_[SAMA_HISTORY_STORAGE];
+    SAMA_ALIGN8 unsigned char bytes_[SAMA_HISTORY_STORAGE];
   } opaque_;
 } sama_history_t;
 

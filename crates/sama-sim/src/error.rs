@@ -94,12 +94,11 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
         let line = text[..start].matches('\n').count() + 1;
         let message = e.message().trim().replace('\n', " ");
         // a missing field's span is the table that lacks it, which the message completes
-        // (its header's span; the top level's is empty, and names no field)
+        // (the top level's span is empty, and names no field)
         let field = if message.starts_with("missing field") {
-            let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
             e.span()
                 .filter(|s| !s.is_empty())
-                .and_then(|_| text[..line_end].lines().rev().find_map(table_header))
+                .and_then(|_| table_at(text, start))
         } else {
             // a key's value, or a whole table (`[regions]` where `[[regions]]` belongs)
             toml_field_at(text, start).or_else(|| {
@@ -193,14 +192,57 @@ fn toml_field_at(text: &str, offset: usize) -> Option<String> {
     })
 }
 
+/// The path of the table that starts at byte `offset`: an inline table (`train = { … }`, or
+/// entry i of a multi-line array: `rotors[i]`), else the `[table]` header above, with its
+/// index for an `[[array.of.tables]]` (`regions[1]`).
+fn table_at(text: &str, offset: usize) -> Option<String> {
+    let line_start = text.get(..offset)?.rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
+    let headers: Vec<&str> = text[..line_end]
+        .lines()
+        .filter(|l| table_header(l).is_some())
+        .collect();
+    if text[offset..].starts_with('{') {
+        if let Some(field) = toml_field_at(text, offset) {
+            return Some(field);
+        }
+        let entry = text[line_start..offset]
+            .trim()
+            .is_empty()
+            .then(|| array_entry(text, line_start))??;
+        let above = text[..line_start].lines().rev().find_map(table_header);
+        return Some(above.map_or(entry.clone(), |h| format!("{h}.{entry}")));
+    }
+    let last = *headers.last()?;
+    let name = table_header(last)?;
+    if !last.trim_start().starts_with("[[") {
+        return Some(name);
+    }
+    let k = headers
+        .iter()
+        .filter(|l| l.trim_start().starts_with("[[") && table_header(l).as_deref() == Some(&name))
+        .count();
+    Some(format!("{name}[{}]", k - 1))
+}
+
 /// `key[i]` for a line (starting at `line_start`) that is entry i of a multi-line array of
 /// inline tables, one entry per line as the vehicle files write `rotors`: the nearest line
 /// above that opens the array (`key = [`), and the entry lines between.
 fn array_entry(text: &str, line_start: usize) -> Option<String> {
+    // one entry per line, or no index: a wrong index would be worse than none
+    let line_end = text[line_start..]
+        .find('\n')
+        .map_or(text.len(), |i| line_start + i);
+    if text[line_start..line_end].matches('{').count() != 1 {
+        return None;
+    }
     let mut entries = 0;
     for line in text[..line_start].lines().rev() {
         let l = line.trim();
         if l.starts_with('{') {
+            if l.matches('{').count() != 1 {
+                return None;
+            }
             entries += 1;
         } else if let Some(key) = l
             .strip_suffix('[')
@@ -307,6 +349,21 @@ mod tests {
         assert_eq!(field(rotors, "1.5").as_deref(), Some("rotors[1].spin"));
         assert_eq!(field(rotors, "x = 2").as_deref(), Some("rotors[1].x"));
         assert_eq!(field(rotors, "0.0").as_deref(), Some("rotors[0].angle_deg"));
+        // two entries on one line: no index rather than a wrong one
+        let two = "rotors = [\n  { spin = 1 }, { spin = 2.5 },\n]\n";
+        assert_eq!(field(two, "2.5"), None);
+    }
+
+    #[test]
+    fn a_missing_field_names_the_table_that_lacks_it() {
+        let at = |text: &str, marker: &str| table_at(text, text.find(marker).unwrap());
+        let inline = "[params]\ntrain = { mass = [1, 2] }\n";
+        assert_eq!(at(inline, "{").as_deref(), Some("params.train"));
+        let rotors = "[v]\nrotors = [\n  { spin = 1 },\n  { angle_deg = 0.0 },\n]\n";
+        assert_eq!(at(rotors, "{ angle").as_deref(), Some("v.rotors[1]"));
+        let regions = "[base]\nx = 1\n[[regions]]\na = 1\n[[regions]]\nb = 2\n";
+        assert_eq!(at(regions, "[[regions]]\nb").as_deref(), Some("regions[1]"));
+        assert_eq!(at(regions, "[base]").as_deref(), Some("base"));
     }
 
     #[derive(Debug, serde::Deserialize)]

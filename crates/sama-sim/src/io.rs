@@ -23,16 +23,20 @@ pub fn atomic_write(
         )
     })?;
     let mut w = std::io::BufWriter::new(file);
-    write(&mut w)
+    let written = write(&mut w)
         .and_then(|_| w.flush())
-        .and_then(|_| w.get_ref().sync_all())
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            format!("{}: cannot write: {e}", path.display())
-        })?;
+        .and_then(|_| w.get_ref().sync_all());
     drop(w);
-    std::fs::rename(&tmp, path)
-        .map_err(|e| format!("{}: cannot rename into place: {e}", path.display()))
+    // a failed write or rename leaves no temporary behind
+    written
+        .map_err(|e| format!("{}: cannot write: {e}", path.display()))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path)
+                .map_err(|e| format!("{}: cannot rename into place: {e}", path.display()))
+        })
+        .inspect_err(|_| {
+            let _ = std::fs::remove_file(&tmp);
+        })
 }
 
 /// Whether [`atomic_write`] may write `path`: it must be a regular file or not exist yet (the

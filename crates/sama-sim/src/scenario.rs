@@ -165,6 +165,13 @@ impl Scenario {
         Self::builtin(name_or_path)
     }
 
+    /// [`Scenario::resolve`], then [`Scenario::check_for`] the vehicle it is flown with.
+    pub fn resolve_for(name_or_path: &str, vehicle: &Vehicle) -> Result<Self, ConfigError> {
+        let s = Self::resolve(name_or_path)?;
+        s.check_for(vehicle, name_or_path)?;
+        Ok(s)
+    }
+
     /// Parses and checks a scenario; `file` names it in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
         let s: Scenario = parse_toml(text, file)?;
@@ -230,6 +237,13 @@ impl Scenario {
     /// ([`EnvParams::validate_magnitudes`], the rule `set` entries meet on their own) is known
     /// only here. `file` names the scenario in errors.
     pub fn check_for(&self, vehicle: &Vehicle, file: &str) -> Result<(), ConfigError> {
+        let builtin;
+        let file = if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == file) {
+            builtin = format!("<built-in scenario {file}>");
+            builtin.as_str()
+        } else {
+            file
+        };
         let nominal = vehicle.nominal_params().to_array();
         for (k, r) in self.regions.iter().enumerate() {
             let mut e = nominal;

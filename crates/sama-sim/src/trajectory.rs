@@ -149,6 +149,9 @@ impl Curve {
     }
 }
 
+/// The built-in trajectories, which [`Trajectory::resolve`] takes by name before any file.
+pub const BUILTIN_TRAJECTORIES: [&str; 2] = ["heart", "eight"];
+
 impl Trajectory {
     /// The built-in heart.
     pub fn heart() -> Self {
@@ -173,7 +176,7 @@ impl Trajectory {
                     Err(ConfigError::UnknownName {
                         kind: "trajectory",
                         name: other.to_string(),
-                        expected: "heart, eight".to_string(),
+                        expected: BUILTIN_TRAJECTORIES.join(", "),
                         extension: "csv",
                     })
                 }

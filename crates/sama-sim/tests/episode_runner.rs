@@ -109,7 +109,11 @@ fn nan_thrust_ends_the_episode_as_diverged() {
 fn falling_away_ends_the_episode_at_the_safety_bound() {
     let mut c = Probe::new(Access::Observed);
     c.output = Some(0.0);
-    let ep = run(&mut c, "nominal", &EpisodeConfig::default());
+    let config = EpisodeConfig {
+        record: true,
+        ..EpisodeConfig::default()
+    };
+    let ep = run(&mut c, "nominal", &config);
     match ep.summary.end {
         EpisodeEnd::Diverged {
             step,
@@ -122,9 +126,19 @@ fn falling_away_ends_the_episode_at_the_safety_bound() {
     }
     assert!(ep.summary.violations > 0, "z < 0 leaves the flight space");
     // The error that ended it is the largest; the APE is over the steps flown before it.
-    let bound = EpisodeConfig::default().max_position_error_m;
-    assert!(ep.summary.max_error_m > bound, "{}", ep.summary.max_error_m);
-    assert!(ep.summary.ape_m < bound);
+    assert!(
+        ep.summary.max_error_m > config.max_position_error_m,
+        "{}",
+        ep.summary.max_error_m
+    );
+    let flown: Vec<f64> = ep
+        .log
+        .iter()
+        .map(|r| (r.state.position_world - r.reference.position_world).norm())
+        .collect();
+    assert_eq!(flown.len(), ep.summary.steps);
+    let mean = flown.iter().sum::<f64>() / flown.len() as f64;
+    assert!((ep.summary.ape_m - mean).abs() < 1e-12);
 }
 
 #[test]
