@@ -527,9 +527,10 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
         rows_out.push(t);
     }
     if args.json {
-        crate::output::print_json(
-            &json!({ "trajectory": trajectory.name(), "scenario": scenario.name, "controllers": rows_out }),
-        )?;
+        crate::output::print_json(&json!({
+            "trajectory": trajectory.name(), "scenario": scenario.name,
+            "vehicle": vehicle.name(), "controllers": rows_out,
+        }))?;
     }
     Ok(())
 }
@@ -679,7 +680,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     if args.json {
         crate::output::print_json(&json!({
             "trajectory": trajectory.name(), "scenario": scenario.name,
-            "episodes": args.episodes, "results": results,
+            "vehicle": vehicle.name(), "episodes": args.episodes, "results": results,
         }))?;
     }
     Ok(())

@@ -39,7 +39,7 @@ pub struct TrainArgs {
     /// Demonstrations per DAgger iteration.
     #[arg(long)]
     demos: Option<usize>,
-    /// Phase-2 iterations (rollouts and updates of phi).
+    /// Phase-2 iterations (rollouts and updates of phi; 0 stops after Phase 1, as --phase 1).
     #[arg(long)]
     phase2_iterations: Option<usize>,
     /// Run directory to create (default runs/<method>-<trajectory>-seed<N>).

@@ -282,6 +282,17 @@ fn unquote(key: &str) -> String {
     key.trim_matches(|c| c == '"' || c == '\'').to_string()
 }
 
+/// A number for a message: as Rust prints it, but in exponent form where that would run to
+/// many digits (1e300 as `1e300`, not a 301-digit integer).
+pub fn num(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && v != 0.0 && !(1e-4..1e9).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// Checks that a value is finite, naming the field otherwise.
 pub(crate) fn check_finite(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
@@ -352,6 +363,15 @@ mod tests {
         // two entries on one line: no index rather than a wrong one
         let two = "rotors = [\n  { spin = 1 }, { spin = 2.5 },\n]\n";
         assert_eq!(field(two, "2.5"), None);
+    }
+
+    #[test]
+    fn numbers_in_messages_stay_short() {
+        assert_eq!(num(1e300), "1e300");
+        assert_eq!(num(-2.5e-7), "-2.5e-7");
+        assert_eq!(num(45.0), "45");
+        assert_eq!(num(0.0), "0");
+        assert_eq!(num(f64::INFINITY), "inf");
     }
 
     #[test]

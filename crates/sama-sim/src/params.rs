@@ -6,7 +6,7 @@
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, ConfigError};
+use crate::error::{check_finite, num, ConfigError};
 
 /// Number of entries of e.
 pub const N_PARAMS: usize = 13;
@@ -142,7 +142,7 @@ impl EnvParams {
                 return Err(ConfigError::invalid(
                     file,
                     format!("{prefix}{name}"),
-                    format!("must be > 0, got {v}"),
+                    format!("must be > 0, got {}", num(v)),
                 ));
             }
         }
@@ -151,7 +151,7 @@ impl EnvParams {
                 return Err(ConfigError::invalid(
                     file,
                     format!("{prefix}{name}"),
-                    format!("must be >= 0, got {v}"),
+                    format!("must be >= 0, got {}", num(v)),
                 ));
             }
         }

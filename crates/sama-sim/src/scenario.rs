@@ -22,7 +22,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, parse_toml, read_text, ConfigError};
+use crate::error::{check_finite, num, parse_toml, read_text, ConfigError};
 use crate::params::{EnvParams, ParamRanges, PartialParams, N_PARAMS};
 use crate::process::{InitialParams, ParamProcess};
 use crate::vehicle::Vehicle;
@@ -185,7 +185,7 @@ impl Scenario {
             return Err(ConfigError::invalid(
                 file,
                 "base.switch_probability",
-                format!("must be in [0, 1], got {p}"),
+                format!("must be in [0, 1], got {}", num(p)),
             ));
         }
         for (k, r) in self.regions.iter().enumerate() {

@@ -16,7 +16,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
-use crate::error::{read_text, ConfigError};
+use crate::error::{num, read_text, ConfigError};
 use crate::State;
 
 /// Number of points in the reference window (the MPC horizon N).
@@ -358,7 +358,9 @@ impl SampledTrajectory {
                         file: file.into(),
                         line,
                         message: format!(
-                            "column `t`: must increase strictly, got {ti} after {prev}"
+                            "column `t`: must increase strictly, got {} after {}",
+                            num(ti),
+                            num(prev)
                         ),
                     });
                 }
@@ -366,7 +368,7 @@ impl SampledTrajectory {
                 return Err(ConfigError::Parse {
                     file: file.into(),
                     line,
-                    message: format!("column `t`: must be >= 0, got {ti}"),
+                    message: format!("column `t`: must be >= 0, got {}", num(ti)),
                 });
             }
             t.push(ti);

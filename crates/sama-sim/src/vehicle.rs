@@ -21,7 +21,7 @@ use std::path::Path;
 use nalgebra::{DMatrix, Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, parse_toml, read_text, ConfigError};
+use crate::error::{check_finite, num, parse_toml, read_text, ConfigError};
 use crate::params::{EnvParams, ParamRanges};
 
 /// The most rotors a vehicle may have (fixed so that thrust vectors live on the stack).
@@ -148,7 +148,7 @@ impl StateBounds {
                 return Err(ConfigError::invalid(
                     file,
                     format!("state_bounds.{name}"),
-                    format!("must be > 0 and finite, got {v}"),
+                    format!("must be > 0 and finite, got {}", num(v)),
                 ));
             }
         }
@@ -156,7 +156,7 @@ impl StateBounds {
             return Err(ConfigError::invalid(
                 file,
                 "state_bounds.tilt_max_rad",
-                format!("must be < pi/2, got {}", self.tilt_max_rad),
+                format!("must be < pi/2, got {}", num(self.tilt_max_rad)),
             ));
         }
         Ok(())
@@ -279,7 +279,7 @@ impl Vehicle {
             return Err(ConfigError::invalid(
                 file,
                 "yaw_moment_coefficient_m",
-                format!("must be > 0 and finite, got {kappa}"),
+                format!("must be > 0 and finite, got {}", num(kappa)),
             ));
         }
         check_finite(file, "thrust_min_n", config.thrust_min_n)?;
@@ -288,7 +288,7 @@ impl Vehicle {
             return Err(ConfigError::invalid(
                 file,
                 "thrust_min_n",
-                format!("must be >= 0, got {}", config.thrust_min_n),
+                format!("must be >= 0, got {}", num(config.thrust_min_n)),
             ));
         }
         if config.thrust_max_n <= config.thrust_min_n {
@@ -297,7 +297,8 @@ impl Vehicle {
                 "thrust_max_n",
                 format!(
                     "must exceed thrust_min_n = {}, got {}",
-                    config.thrust_min_n, config.thrust_max_n
+                    num(config.thrust_min_n),
+                    num(config.thrust_max_n)
                 ),
             ));
         }
@@ -314,7 +315,7 @@ impl Vehicle {
                 return Err(ConfigError::invalid(
                     file,
                     format!("rotors[{i}].angle_deg"),
-                    format!("must be in [-360, 360], got {}", r.angle_deg),
+                    format!("must be in [-360, 360], got {}", num(r.angle_deg)),
                 ));
             }
             if r.spin != 1 && r.spin != -1 {
