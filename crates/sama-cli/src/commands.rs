@@ -14,8 +14,6 @@ use sama_eval::{EvalError, Prototype};
 use sama_learn::policy::latent_r2;
 use sama_learn::RunDir;
 use sama_sim::error::{parse_toml, read_text};
-use sama_sim::trajectory::BUILTIN_TRAJECTORIES;
-use sama_sim::vehicle::BUILTIN_VEHICLES;
 use sama_sim::{
     run_episode, write_csv, ConfigError, EnvParams, Environment, EpisodeConfig, EpisodeEnd,
     EpisodeSummary, Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
@@ -259,8 +257,7 @@ impl FlownArgs {
                 }
             }
             if let (None, Some(of_run), Some(dir)) = (flag, of_run, run) {
-                let builtin = BUILTIN_VEHICLES.iter().any(|(n, _)| *n == of_run)
-                    || BUILTIN_TRAJECTORIES.contains(&of_run);
+                let builtin = Vehicle::is_builtin(of_run) || Trajectory::is_builtin(of_run);
                 if !builtin && Path::new(of_run).is_relative() {
                     notes.push(format!(
                         "note: {} names its {field} file `{of_run}` relative to where it was trained (a run made before sama named such files by absolute path); read from the current directory",
@@ -276,15 +273,10 @@ impl FlownArgs {
                 (None, Some(dir)) => Some(dir.join("config.toml").display().to_string()),
                 _ => None,
             };
-            // (as `sama train --resume` does, TrainWorld::resolve; an error inside the named
-            // file names that file already)
             move |e: ConfigError| -> anyhow::Error {
-                match (file, e) {
-                    (
-                        Some(file),
-                        e @ (ConfigError::UnknownName { .. } | ConfigError::Io { .. }),
-                    ) => ConfigError::invalid(&file, field, e.to_string()).into(),
-                    (_, e) => e.into(),
+                match file {
+                    Some(file) => e.named_by(&file, field).into(),
+                    None => e.into(),
                 }
             }
         };

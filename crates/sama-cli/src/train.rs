@@ -170,19 +170,15 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
 /// error comes when it is resolved), and so does a path that is not UTF-8. A symbolic link
 /// stays the link (`std::path::absolute`, not `canonicalize`).
 fn absolute_files(c: &mut TrainConfig) {
-    use sama_sim::scenario::BUILTIN_SCENARIOS;
-    use sama_sim::trajectory::BUILTIN_TRAJECTORIES;
-    use sama_sim::vehicle::BUILTIN_VEHICLES;
-    fn names(list: &[(&'static str, &'static str)]) -> Vec<&'static str> {
-        list.iter().map(|(n, _)| *n).collect()
-    }
-    let fields: [(&mut String, Vec<&str>); 3] = [
-        (&mut c.vehicle, names(&BUILTIN_VEHICLES)),
-        (&mut c.scenario, names(&BUILTIN_SCENARIOS)),
-        (&mut c.trajectory, BUILTIN_TRAJECTORIES.to_vec()),
+    use sama_sim::{Scenario, Trajectory, Vehicle};
+    type IsBuiltin = fn(&str) -> bool;
+    let fields: [(&mut String, IsBuiltin); 3] = [
+        (&mut c.vehicle, Vehicle::is_builtin),
+        (&mut c.scenario, Scenario::is_builtin),
+        (&mut c.trajectory, Trajectory::is_builtin),
     ];
-    for (name, builtin) in fields {
-        if builtin.contains(&name.as_str()) || !Path::new(name.as_str()).is_file() {
+    for (name, is_builtin) in fields {
+        if is_builtin(name) || !Path::new(name.as_str()).is_file() {
             continue;
         }
         if let Some(abs) = std::path::absolute(name.as_str())

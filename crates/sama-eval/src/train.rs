@@ -85,17 +85,11 @@ impl TrainWorld {
         config: &TrainConfig,
         origin: impl Fn(&str) -> String,
     ) -> Result<Self, EvalError> {
+        // (a run's `config.toml` names a file relative to the directory it was trained in, as
+        // runs made before session 29 do, or by its absolute path)
         let named = |field: &'static str| {
             let origin = &origin;
-            move |e: ConfigError| match e {
-                // a name that is no built-in or a file that cannot be read: the error names
-                // where the name came from (a run's `config.toml` names a file relative to the
-                // directory it was trained in, as runs made before session 29 do)
-                ConfigError::UnknownName { .. } | ConfigError::Io { .. } => {
-                    ConfigError::invalid(&origin(field), field, e.to_string())
-                }
-                e => e,
-            }
+            move |e: ConfigError| e.named_by(&origin(field), field)
         };
         let vehicle = Vehicle::resolve(&config.vehicle).map_err(named("vehicle"))?;
         let scenario =

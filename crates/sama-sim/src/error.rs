@@ -61,6 +61,18 @@ impl ConfigError {
         }
     }
 
+    /// A name that resolves to no built-in and no readable file, reported as a bad `field` of
+    /// `origin`, the file (or flag) the name was read from; any other error (one inside the
+    /// named file, which names that file) as it is.
+    pub fn named_by(self, origin: &str, field: &str) -> Self {
+        match self {
+            e @ (ConfigError::UnknownName { .. } | ConfigError::Io { .. }) => {
+                ConfigError::invalid(origin, field, e.to_string())
+            }
+            e => e,
+        }
+    }
+
     /// The same error with the field named inside `section` of a larger file (`horizon` of an
     /// expert config is `expert.horizon` in a training config).
     pub fn in_section(self, section: &str) -> Self {

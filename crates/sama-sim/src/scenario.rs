@@ -154,7 +154,7 @@ impl Scenario {
 
     /// A built-in name, or else a path to a scenario TOML file.
     pub fn resolve(name_or_path: &str) -> Result<Self, ConfigError> {
-        if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == name_or_path) {
+        if Self::is_builtin(name_or_path) {
             return Self::builtin(name_or_path);
         }
         let path = Path::new(name_or_path);
@@ -163,6 +163,11 @@ impl Scenario {
             return Self::from_toml(&text, &path.display().to_string());
         }
         Self::builtin(name_or_path)
+    }
+
+    /// Whether `name` is a built-in scenario, which [`Scenario::resolve`] takes before any file.
+    pub fn is_builtin(name: &str) -> bool {
+        BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == name)
     }
 
     /// [`Scenario::resolve`], then [`Scenario::check_for`] the vehicle it is flown with.
@@ -238,7 +243,7 @@ impl Scenario {
     /// only here. `file` names the scenario in errors.
     pub fn check_for(&self, vehicle: &Vehicle, file: &str) -> Result<(), ConfigError> {
         let builtin;
-        let file = if BUILTIN_SCENARIOS.iter().any(|(n, _)| *n == file) {
+        let file = if Self::is_builtin(file) {
             builtin = format!("<built-in scenario {file}>");
             builtin.as_str()
         } else {

@@ -163,6 +163,12 @@ impl Trajectory {
         Trajectory::Curve(Curve::Eight)
     }
 
+    /// Whether `name` is a built-in trajectory, which [`Trajectory::resolve`] takes before any
+    /// file.
+    pub fn is_builtin(name: &str) -> bool {
+        BUILTIN_TRAJECTORIES.contains(&name)
+    }
+
     /// `heart`, `eight`, or a path to a CSV file.
     pub fn resolve(name_or_path: &str) -> Result<Self, ConfigError> {
         match name_or_path {

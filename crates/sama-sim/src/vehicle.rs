@@ -250,7 +250,7 @@ impl Vehicle {
 
     /// A built-in name, or else a path to a vehicle TOML file.
     pub fn resolve(name_or_path: &str) -> Result<Self, ConfigError> {
-        if BUILTIN_VEHICLES.iter().any(|(n, _)| *n == name_or_path) {
+        if Self::is_builtin(name_or_path) {
             return Self::builtin(name_or_path);
         }
         let path = Path::new(name_or_path);
@@ -258,6 +258,11 @@ impl Vehicle {
             return Self::from_file(path);
         }
         Self::builtin(name_or_path)
+    }
+
+    /// Whether `name` is a built-in vehicle, which [`Vehicle::resolve`] takes before any file.
+    pub fn is_builtin(name: &str) -> bool {
+        BUILTIN_VEHICLES.iter().any(|(n, _)| *n == name)
     }
 
     /// Loads and checks a vehicle file.
