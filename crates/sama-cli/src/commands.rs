@@ -346,9 +346,8 @@ pub fn inspect(args: &InspectArgs) -> Result<()> {
         let e: EnvParams = parse_toml(&read_text(&path)?, &file)?;
         e.validate_magnitudes(&file, "")?;
         // a design for a vehicle that cannot hover has no meaning (empty input bounds)
-        let (lo, hi) = vehicle.thrust_limits();
-        let hover = vehicle.hover_thrusts(&e);
-        if let Some(f) = hover.as_slice().iter().find(|f| !(lo..=hi).contains(*f)) {
+        if let Some(f) = vehicle.hover_outside_limits(&e) {
+            let (lo, hi) = vehicle.thrust_limits();
             return Err(ConfigError::invalid(
                 &file,
                 "mass",

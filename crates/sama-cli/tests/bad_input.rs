@@ -315,7 +315,7 @@ fn a_vehicle_that_cannot_hover_an_arm_angle_and_a_planning_step_out_of_range() {
         &[
             "vehicle.toml",
             "field `thrust_max_n`",
-            "N per rotor, outside the rotor limits [0, 1] N",
+            "N on a rotor, outside the rotor limits [0, 1] N",
         ],
     );
     let path = vehicle_with("angle", ("angle_deg = 60.0", "angle_deg = 1e300"));

@@ -88,11 +88,11 @@ pub struct Phase2Config {
     /// 0's rollouts scaled to trace 8; [`Sensitivity::metric`], docs/adaptation.md) or `mse`
     /// (the paper's ‖ẑ − z‖²; a run or reproduction written before, without the key, keeps it).
     pub loss: Phase2Loss,
-    /// The last this many iterations also fine-tune pi on ẑ by DAgger (our addition, the
-    /// default 6 since session 19; 0 is the paper's Phase 2 with pi frozen, and what a run or
-    /// reproduction written before, without the key, keeps; [`crate::finetune`],
-    /// docs/adaptation.md). Never iteration 0, which flies the true z: with fewer iterations,
-    /// all but the first.
+    /// The last this many iterations also fine-tune pi on ẑ by DAgger (our addition: 6 by
+    /// default in sessions 19–29, 10 since session 30; 0 is the paper's Phase 2 with pi
+    /// frozen, and what a run or reproduction written before, without the key, keeps;
+    /// [`crate::finetune`], docs/adaptation.md). Never iteration 0, which flies the true z:
+    /// with fewer iterations, all but the first.
     pub finetune_iterations: usize,
     /// Epochs of each fine-tuning iteration over Phase 1's data and the labels so far.
     pub finetune_epochs: usize,
@@ -152,7 +152,7 @@ impl Default for Phase2Config {
             phi_input: PhiInput::PairsSplitForceAlpha,
             phi_skip: true,
             loss: Phase2Loss::PiSensitivity,
-            finetune_iterations: 6,
+            finetune_iterations: 10,
             finetune_epochs: 10,
             finetune_learning_rate: 3e-4,
             finetune_optimizer: FinetuneOptimizer::PerIteration,

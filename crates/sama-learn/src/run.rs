@@ -642,7 +642,7 @@ mod tests {
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
         assert_eq!(naive.phase2.loss, crate::phase2::Phase2Loss::PiSensitivity);
-        assert_eq!(naive.phase2.finetune_iterations, 6);
+        assert_eq!(naive.phase2.finetune_iterations, 10);
         assert_eq!(
             naive.phase2.phi_input,
             crate::weights::PhiInput::PairsSplitForceAlpha

@@ -334,21 +334,6 @@ impl Vehicle {
         config.state_bounds.validate(file)?;
         config.params.train.validate(file, "params.train.")?;
         config.params.test.validate(file, "params.test.")?;
-        // the nominal vehicle (`nominal_params`: the train ranges' midpoint) must be able to
-        // hover: equal rotor thrusts m g / n inside the limits
-        let m = config.params.train.midpoint().mass;
-        let hover = m * crate::GRAVITY / n as f64;
-        if !(config.thrust_min_n..=config.thrust_max_n).contains(&hover) {
-            return Err(ConfigError::invalid(
-                file,
-                "thrust_max_n",
-                format!(
-                    "the nominal vehicle ({m} kg, the middle of params.train.mass) hovers at \
-                     {hover:.3} N per rotor, outside the rotor limits [{}, {}] N",
-                    config.thrust_min_n, config.thrust_max_n
-                ),
-            ));
-        }
 
         let columns: Vec<[f64; 4]> = config
             .rotors
@@ -375,11 +360,31 @@ impl Vehicle {
         let pinv_rows = (0..n)
             .map(|i| [pinv[(i, 0)], pinv[(i, 1)], pinv[(i, 2)], pinv[(i, 3)]])
             .collect();
-        Ok(Vehicle {
+        let vehicle = Vehicle {
             config,
             columns,
             pinv_rows,
-        })
+        };
+        // the nominal vehicle (`nominal_params`: the train ranges' midpoint) must be able to
+        // hover, by the rule `sama inspect --params` applies to any e
+        let nominal = vehicle.nominal_params();
+        if let Some(f) = vehicle.hover_outside_limits(&nominal) {
+            let (lo, hi) = vehicle.thrust_limits();
+            return Err(ConfigError::invalid(
+                file,
+                if f < lo {
+                    "thrust_min_n"
+                } else {
+                    "thrust_max_n"
+                },
+                format!(
+                    "the nominal vehicle ({} kg, the middle of params.train.mass) hovers with \
+                     {f:.3} N on a rotor, outside the rotor limits [{lo}, {hi}] N",
+                    nominal.mass
+                ),
+            ));
+        }
+        Ok(vehicle)
     }
 
     /// The configuration this vehicle was built from.
@@ -464,6 +469,17 @@ impl Vehicle {
     /// The thrusts that hold hover at rest for `e` without external disturbances: M⁺ (m g, 0).
     pub fn hover_thrusts(&self, e: &EnvParams) -> RotorThrusts {
         self.mix(e.mass * crate::GRAVITY, &Vector3::zeros(), e.arm)
+    }
+
+    /// The first of [`Self::hover_thrusts`] outside [f_min, f_max] [N], if any: `e` cannot
+    /// hover (an RTMPC design for it has empty input bounds).
+    pub fn hover_outside_limits(&self, e: &EnvParams) -> Option<f64> {
+        let (lo, hi) = self.thrust_limits();
+        self.hover_thrusts(e)
+            .as_slice()
+            .iter()
+            .copied()
+            .find(|f| !(lo..=hi).contains(f))
     }
 
     /// The allocation matrix M(l, κ) (4 × n).

@@ -61,3 +61,42 @@ fn a_vehicle_whose_rotors_all_spin_one_way_is_rejected() {
         "{err}"
     );
 }
+
+/// A vehicle file is refused when its nominal vehicle cannot hover without a torque: the hover
+/// thrusts M⁺ (m g, 0) of an asymmetric frame are unequal, and the largest one, not the equal
+/// share m g / n, must be inside the limits (the rule `sama inspect --params` applies).
+#[test]
+fn a_vehicle_is_refused_when_its_torque_free_hover_leaves_the_limits() {
+    let base = include_str!("../../../configs/vehicles/quadrotor.toml")
+        .replace("angle_deg = 45.0", "angle_deg = 70.0");
+    let v = Vehicle::from_toml(&base, "skewed.toml").unwrap();
+    let e = v.nominal_params();
+    let f = v.hover_thrusts(&e);
+    let share = e.mass * sama_sim::GRAVITY / 4.0;
+    let top = f.as_slice().iter().copied().fold(f64::MIN, f64::max);
+    assert!(top > share + 0.1, "the skewed frame hovers unevenly: {f:?}");
+    let (lo, hi) = v.thrust_limits();
+    assert_eq!(
+        v.hover_outside_limits(&e),
+        None,
+        "{f:?} within [{lo}, {hi}]"
+    );
+
+    // a limit above the equal share but below the largest hover thrust
+    let limit = 0.5 * (share + top);
+    let text = base.replace("thrust_max_n = 12.0", &format!("thrust_max_n = {limit}"));
+    let err = Vehicle::from_toml(&text, "skewed.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("skewed.toml")
+            && err.contains("thrust_max_n")
+            && err.contains(&format!("{top:.3} N on a rotor")),
+        "{err}"
+    );
+    let text = base.replace(
+        "thrust_max_n = 12.0",
+        &format!("thrust_max_n = {}", top + 0.01),
+    );
+    assert!(Vehicle::from_toml(&text, "skewed.toml").is_ok());
+}
