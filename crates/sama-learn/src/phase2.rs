@@ -980,31 +980,51 @@ pub fn run_phase2(
         } else {
             None
         };
-        let loss = train_updates(
-            &mut trainer,
-            &data,
-            cfg,
-            seed,
-            it,
-            actions.as_ref(),
-            progress,
-        )?;
-        weights.phi = Some(trainer.weights());
-        let pi_loss = match phase1_data {
-            Some(d) if finetune => {
-                let (loss, adam) = finetune_pi(
-                    &mut weights,
-                    d,
-                    &labels,
-                    pi_optimizer.take(),
-                    cfg.finetune_epochs,
-                    cfg.finetune_learning_rate,
-                    // Phase 1's minibatch
-                    crate::phase1::Phase1Config::default().batch_size,
+        // phi's updates and pi's fine-tuning do not read each other's result: phi trains on
+        // z = mu(e) (its action loss through the pi of before the fine-tuning, `actions`), pi
+        // on Phase 1's data and the labels with ẑ as flown. So they run side by side, each on
+        // a core (one network's training keeps one busy), to the same bits as one after the
+        // other; the progress bar follows phi's updates.
+        let mut tuned = phase1_data
+            .filter(|_| finetune)
+            .map(|d| (d, weights.clone()));
+        let (loss, finetuned) = rayon::join(
+            || {
+                train_updates(
+                    &mut trainer,
+                    &data,
+                    cfg,
                     seed,
                     it,
+                    actions.as_ref(),
                     progress,
-                )?;
+                )
+            },
+            || {
+                tuned.as_mut().map(|(d, w)| {
+                    finetune_pi(
+                        w,
+                        d,
+                        &labels,
+                        pi_optimizer.take(),
+                        cfg.finetune_epochs,
+                        cfg.finetune_learning_rate,
+                        // Phase 1's minibatch
+                        crate::phase1::Phase1Config::default().batch_size,
+                        seed,
+                        it,
+                        &StopOnly(progress),
+                    )
+                })
+            },
+        );
+        drop(actions);
+        let loss = loss?;
+        weights.phi = Some(trainer.weights());
+        let pi_loss = match (finetuned, tuned) {
+            (Some(result), Some((_, w))) => {
+                let (loss, adam) = result?;
+                weights.pi = w.pi;
                 pi_optimizer = carried.then_some(adam);
                 Some(loss)
             }
@@ -1085,6 +1105,16 @@ fn check_action_labels(cp: &Phase2Checkpoint, cfg: &Phase2Config) -> Result<(), 
         });
     }
     ActionLabels::new(&cp.weights, &cp.labels, &cp.data, cfg).map(|_| ())
+}
+
+/// A [`Progress`] that shows nothing and stops when `.0` stops: for work that runs beside a
+/// stage that `.0` shows.
+struct StopOnly<'a>(&'a dyn Progress);
+
+impl Progress for StopOnly<'_> {
+    fn should_stop(&self) -> bool {
+        self.0.should_stop()
+    }
 }
 
 /// The fine-tuning's expert labels by rollout and step, for phi's action loss
