@@ -107,8 +107,8 @@ impl ReproduceConfig {
                 rollouts_per_iteration: 8,
                 updates_per_iteration: 400,
                 eval_episodes: 4,
-                // 6 of its 10 iterations (the full default: 10 of 20): each fine-tuning
-                // iteration costs about twice one of phi alone (docs/adaptation.md, session 30)
+                // 6 of its 10 iterations (the full default: 10 of 20 since session 30): the
+                // quick run of sessions 28–29 bit for bit, in its time (docs/reproduce.md)
                 finetune_iterations: 6,
                 ..f.policy_phase2
             },
