@@ -13,7 +13,7 @@ use crate::data::Dataset;
 use crate::features::N_OBS;
 use crate::net::Trainer;
 use crate::phase1::{normalized_sample, run_epochs, LearnError, Progress};
-use crate::weights::PolicyWeights;
+use crate::weights::{Mlp, PolicyWeights};
 
 /// Expert labels of Phase-2 rollouts and the ẑ each labelled step flew with.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -92,11 +92,12 @@ const FINETUNE_STREAM: u64 = 0x7069_6674_0000_0000; // "pift"
 
 /// `epochs` epochs of Adam (rate `lr`, minibatches of `batch`; its state from `optimizer` if
 /// given, else fresh) on pi of `weights` over Phase 1's `phase1` data with z = mu(e) and the
-/// `labels` with their ẑ; minibatches shuffled by (seed, iteration, epoch). Writes the new pi
-/// into `weights` and returns the last epoch's mean batch loss and Adam's state.
+/// `labels` with their ẑ; minibatches shuffled by (seed, iteration, epoch). Returns the new
+/// pi, the last epoch's mean batch loss and Adam's state (`weights` is only read, so the
+/// fine-tuning can run beside phi's updates).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finetune_pi(
-    weights: &mut PolicyWeights,
+    weights: &PolicyWeights,
     phase1: &Dataset,
     labels: &Labels,
     optimizer: Option<Vec<u8>>,
@@ -106,7 +107,7 @@ pub(crate) fn finetune_pi(
     seed: u64,
     iteration: usize,
     progress: &dyn Progress,
-) -> Result<(f64, Vec<u8>), LearnError> {
+) -> Result<(Mlp, f64, Vec<u8>), LearnError> {
     // z = mu(e) as the policy computes it onboard (the targets of phi, the same bits)
     let bad = |rule: String| LearnError::File {
         file: "<policy>".into(),
@@ -166,6 +167,5 @@ pub(crate) fn finetune_pi(
         },
     )?;
     trainer.write_into(&mut alone);
-    weights.pi = alone.pi;
-    Ok((last, trainer.optimizer_bytes().map_err(adam_err)?))
+    Ok((alone.pi, last, trainer.optimizer_bytes().map_err(adam_err)?))
 }

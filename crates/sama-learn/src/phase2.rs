@@ -985,9 +985,6 @@ pub fn run_phase2(
         // on Phase 1's data and the labels with ẑ as flown. So they run side by side, each on
         // a core (one network's training keeps one busy), to the same bits as one after the
         // other; the progress bar follows phi's updates.
-        let mut tuned = phase1_data
-            .filter(|_| finetune)
-            .map(|d| (d, weights.clone()));
         let (loss, finetuned) = rayon::join(
             || {
                 train_updates(
@@ -1001,9 +998,9 @@ pub fn run_phase2(
                 )
             },
             || {
-                tuned.as_mut().map(|(d, w)| {
+                phase1_data.filter(|_| finetune).map(|d| {
                     finetune_pi(
-                        w,
+                        &weights,
                         d,
                         &labels,
                         pi_optimizer.take(),
@@ -1018,17 +1015,15 @@ pub fn run_phase2(
                 })
             },
         );
-        drop(actions);
         let loss = loss?;
         weights.phi = Some(trainer.weights());
-        let pi_loss = match (finetuned, tuned) {
-            (Some(result), Some((_, w))) => {
-                let (loss, adam) = result?;
-                weights.pi = w.pi;
+        let pi_loss = match finetuned.transpose()? {
+            Some((pi, loss, adam)) => {
+                weights.pi = pi;
                 pi_optimizer = carried.then_some(adam);
                 Some(loss)
             }
-            _ => None,
+            None => None,
         };
         let train_s = t1.elapsed().as_secs_f64();
 
