@@ -131,10 +131,42 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
 
 /// The dotted path of the key whose value (or which key itself) starts at byte `offset` of a
 /// TOML text: the nearest table header above it, then the keys of the line up to `offset`
-/// (inline tables nest). `None` where the line shows no key (a continuation line of a
-/// multi-line array, a header, an offset that is not on a char boundary). toml reports only a
-/// span, and naming the field from it keeps us off a second parser or another dependency.
+/// (inline tables nest); on a continuation line of a multi-line array, the key that opened
+/// the array (without an index). `None` where no key shows (a header, an offset that is not
+/// on a char boundary). toml reports only a span, and naming the field from it keeps us off a
+/// second parser or another dependency.
 fn toml_field_at(text: &str, offset: usize) -> Option<String> {
+    key_on_line(text, offset).or_else(|| key_on_line(text, open_array_at(text, offset)?))
+}
+
+/// Where the outermost array that is still open at the start of `offset`'s line began (its
+/// `[`), if one is: the value of a `key = [` on an earlier line. Strings and comments are
+/// skipped; multi-line strings are not TOML our configs use, and only cost the field's name.
+fn open_array_at(text: &str, offset: usize) -> Option<usize> {
+    let line_start = text.get(..offset)?.rfind('\n').map_or(0, |i| i + 1);
+    let mut open: Vec<usize> = Vec::new();
+    let (mut quote, mut comment) = (None, false);
+    for (i, c) in text[..line_start].char_indices() {
+        match (quote, comment, c) {
+            (_, true, '\n') => comment = false,
+            (_, true, _) => {}
+            (Some(q), _, c) if c == q => quote = None,
+            (Some(_), _, _) => {}
+            (None, _, '"' | '\'') => quote = Some(c),
+            (None, _, '#') => comment = true,
+            (None, _, '[') => open.push(i),
+            (None, _, ']') => {
+                open.pop();
+            }
+            _ => {}
+        }
+    }
+    // a `[table]` header closes on its own line, so what is open is a value
+    open.first().copied()
+}
+
+/// [`toml_field_at`] from the keys of `offset`'s own line.
+fn key_on_line(text: &str, offset: usize) -> Option<String> {
     let line_start = text.get(..offset)?.rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
     let before = &text[line_start..offset];
@@ -215,7 +247,8 @@ fn table_at(text: &str, offset: usize) -> Option<String> {
         .filter(|l| table_header(l).is_some())
         .collect();
     if text[offset..].starts_with('{') {
-        if let Some(field) = toml_field_at(text, offset) {
+        // the line's own key: an entry of a multi-line array gets its index below
+        if let Some(field) = key_on_line(text, offset) {
             return Some(field);
         }
         let entry = text[line_start..offset]
@@ -364,17 +397,20 @@ mod tests {
         );
         let arrays = "[expert]\nq_diag = [1.0, \"x=y\"]\nr = [\n  1.0,\n  \"z\",\n]\n";
         assert_eq!(field(arrays, "\"x=y\"").as_deref(), Some("expert.q_diag"));
-        // A continuation line of a multi-line array shows no key.
-        assert_eq!(field(arrays, "\"z\""), None);
+        // A continuation line of a multi-line array: the key that opened it, no index.
+        assert_eq!(field(arrays, "\"z\"").as_deref(), Some("expert.r"));
+        let nested = "[a]\nx = [ # two rows\n  [1.0, \"]\"],\n  [2.0, \"y\"],\n]\nq = 1\n";
+        assert_eq!(field(nested, "\"y\"").as_deref(), Some("a.x"));
+        assert_eq!(field(nested, "1\n").as_deref(), Some("a.q"));
         assert_eq!(field("a = 1 # b = 2", "2"), None);
         // Inline tables as the entries of a multi-line array, one per line.
         let rotors = "rotors = [\n  { angle_deg = 0.0, spin = 1 },\n  # the second\n  { angle_deg = 60.0, spin = 1.5, x = 2 },\n]\n";
         assert_eq!(field(rotors, "1.5").as_deref(), Some("rotors[1].spin"));
         assert_eq!(field(rotors, "x = 2").as_deref(), Some("rotors[1].x"));
         assert_eq!(field(rotors, "0.0").as_deref(), Some("rotors[0].angle_deg"));
-        // two entries on one line: no index rather than a wrong one
+        // two entries on one line: the array, no index rather than a wrong one
         let two = "rotors = [\n  { spin = 1 }, { spin = 2.5 },\n]\n";
-        assert_eq!(field(two, "2.5"), None);
+        assert_eq!(field(two, "2.5").as_deref(), Some("rotors"));
     }
 
     #[test]
@@ -436,5 +472,18 @@ mod tests {
         );
         let top = err("[phase1]\nepochs = 1\n");
         assert!(top.starts_with("c.toml:1: missing field `seed`"), "{top}");
+        // A bad entry on a continuation line names the array's key.
+        let rows = parse_toml::<Rows>("q = [\n  1.0,\n  \"x\",\n]\n", "r.toml").unwrap_err();
+        assert!(
+            rows.to_string()
+                .starts_with("r.toml:3: field `q`: invalid type"),
+            "{rows}"
+        );
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Rows {
+        q: Vec<f64>,
     }
 }
