@@ -1017,14 +1017,11 @@ pub fn run_phase2(
         );
         let loss = loss?;
         weights.phi = Some(trainer.weights());
-        let pi_loss = match finetuned.transpose()? {
-            Some((pi, loss, adam)) => {
-                weights.pi = pi;
-                pi_optimizer = carried.then_some(adam);
-                Some(loss)
-            }
-            None => None,
-        };
+        let pi_loss = finetuned.transpose()?.map(|(pi, loss, adam)| {
+            weights.pi = pi;
+            pi_optimizer = carried.then_some(adam);
+            loss
+        });
         let train_s = t1.elapsed().as_secs_f64();
 
         let eval = evaluate_sama(
