@@ -37,28 +37,40 @@ def split(paths, normal, offset, t_from):
     acc = {"inside": [0, 0.0, 0.0, 0.0, 0.0], "outside": [0, 0.0, 0.0, 0.0, 0.0]}
     spans = [[0, 0.0, 0.0, 0.0, 0.0] for _ in SPANS_S[1:]]
     for path in paths:
-        entered = None
-        with open(path, newline="") as f:
-            for row in csv.DictReader(f):
-                t = float(row["t"])
-                p = [float(row[k]) for k in ("px", "py", "pz")]
-                side = sum(n * x for n, x in zip(normal, p)) <= offset
-                entered = (t if entered is None else entered) if side else None
-                if t < t_from:
-                    continue
-                r = [float(row[k]) for k in ("ref_px", "ref_py", "ref_pz")]
-                e = [a - b for a, b in zip(p, r)]
-                targets = [acc["inside" if side else "outside"]]
-                if side:
-                    k = next((i for i, hi in enumerate(SPANS_S[1:]) if t - entered < hi), None)
-                    if k is not None:
-                        targets.append(spans[k])
-                for a in targets:
-                    a[0] += 1
-                    a[1] += math.sqrt(sum(x * x for x in e))
-                    for i in range(3):
-                        a[2 + i] += e[i]
+        try:
+            add_log(path, normal, offset, t_from, acc, spans)
+        except (KeyError, ValueError) as err:
+            raise ValueError(f"{path}: {err!r} (a `sama simulate --out` log has t, px..pz, "
+                             "ref_px..ref_pz as numbers)") from err
     return acc, spans
+
+
+def add_log(path, normal, offset, t_from, acc, spans):
+    """Adds the steps of one log to `acc` and `spans` (see `split`)."""
+    entered = None  # when the vehicle last entered the half-space
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            t = float(row["t"])
+            p = [float(row[k]) for k in ("px", "py", "pz")]
+            side = sum(n * x for n, x in zip(normal, p)) <= offset
+            if not side:
+                entered = None
+            elif entered is None:
+                entered = t
+            if t < t_from:
+                    continue
+            r = [float(row[k]) for k in ("ref_px", "ref_py", "ref_pz")]
+            e = [a - b for a, b in zip(p, r)]
+            targets = [acc["inside" if side else "outside"]]
+            if side:
+                k = next((i for i, hi in enumerate(SPANS_S[1:]) if t - entered < hi), None)
+                if k is not None:
+                    targets.append(spans[k])
+            for a in targets:
+                a[0] += 1
+                a[1] += math.sqrt(sum(x * x for x in e))
+                for i in range(3):
+                    a[2 + i] += e[i]
 
 
 def line(a):
@@ -78,7 +90,7 @@ def main():
     args = ap.parse_args()
     try:
         acc, spans = split(args.logs, args.normal, args.offset, args.t_from)
-    except (OSError, KeyError, ValueError) as err:
+    except (OSError, ValueError) as err:
         sys.exit(f"split_ape: {err}")
     print(f"{len(args.logs)} logs, steps from t = {args.t_from} s, "
           f"half-space normal {args.normal} . p <= {args.offset} m")
