@@ -13,7 +13,10 @@ adds the angular acceleration on the nominal inertia after it; `pairs+split-forc
 the force at the body's z axis (the part across it, 3, then the part along it, 1) before the
 angular acceleration, and the skip path reads the part across. A file with phi.skip (`[phase2]
 phi_skip = true`) adds to ẑ a linear map of the mean residual force of the newest 8 rows
-(metadata `phi_skip_rows`, `sama_policy::PHI_SKIP_ROWS`). With CHECK.json (from
+(metadata `phi_skip_rows`, `sama_policy::PHI_SKIP_ROWS`). A file with metadata `latent =
+mass-force` (`[phase1] latent`, `sama_policy::Latent`) holds in z's last four entries the
+normalized mass and external force, and `estimate` computes ẑ's horizontal force from the newest
+8 rows with phi's mass estimate. With CHECK.json (from
 `cargo run --release -p sama-learn --example policy_check -- RUN_DIR CHECK.json`: inputs and
 the Rust outputs) it prints the largest differences.
 
@@ -107,6 +110,11 @@ class SamaPolicy(nn.Module):
                 raise ValueError(f"{path}: tensor `{name}` holds a value that is not finite")
         self.pi = sequential(t, "pi")
         self.mu = sequential(t, "mu") if "mu.0.weight" in t else None
+        self.latent = self.metadata.get("latent", "learned")
+        if self.latent not in ("learned", "mass-force"):
+            raise ValueError(f"{path}: metadata `latent` must be learned or mass-force, got `{self.latent}`")
+        if self.latent == "mass-force" and (self.mu is None or self.mu[-1].out_features < 4):
+            raise ValueError(f"{path}: metadata `latent` mass-force needs mu with at least 4 outputs")
         rows = int(self.metadata.get("phi_skip_rows", "8"))
         self.phi = Phi(t, rows) if "phi.mlp.0.weight" in t else None
         for name in ["obs", "env", "act"]:
@@ -142,16 +150,15 @@ class SamaPolicy(nn.Module):
     def forward(self, obs, env):
         o = (obs - self.obs_mean) / self.obs_std
         if self.mu is not None:
-            z = self.mu((env - self.env_mean) / self.env_std)
+            e = (env - self.env_mean) / self.env_std
+            z = self.mu(e)
+            if self.latent == "mass-force":  # z = (mu(e)[:-4], m_n, f_ext_n)
+                z = torch.cat([z[..., :-4], e[..., 0:1], e[..., 7:10]], dim=-1)
             o = torch.cat([o, z], dim=-1)
         return self.act_mean + self.act_std * self.pi(o)
 
-    def residual_force(self, x_hist, a_hist, split=False):
-        """f̂ of each row from the row after it (the step before), normalized [B, 400, 3]:
-        m̄ (v_t − v_{t−1}) / Δt − (Σ a_{t−1}) R(η_{t−1}) z + m̄ g z over the training half-width
-        of f_ext. The oldest row has no pair before it (0); phi never reads it (rows 340…399).
-        With `split`: f̂_⊥ = f̂ − (f̂ · b₃) b₃ and f̂_∥ = f̂ · b₃, b₃ = R(η_{t−1}) z, [B, 400, 4]
-        (f̂_∥ over the z half-width)."""
+    def residual_force_n(self, x_hist, a_hist):
+        """f̂ of each row from the row after it [N] [B, 399, 3] (see `residual_force`)."""
         m = self.env_mean[0]
         prev_x, prev_a = x_hist[:, 1:], a_hist[:, 1:]
         (sr, cr), (sp, cp), (sy, cy) = (
@@ -162,6 +169,15 @@ class SamaPolicy(nn.Module):
         f = m * (x_hist[:, :-1, 3:6] - prev_x[..., 3:6]) / DT_S
         f = f - prev_a.sum(-1, keepdim=True) * z_body
         f[..., 2] += m * GRAVITY
+        return f, z_body
+
+    def residual_force(self, x_hist, a_hist, split=False):
+        """f̂ of each row from the row after it (the step before), normalized [B, 400, 3]:
+        m̄ (v_t − v_{t−1}) / Δt − (Σ a_{t−1}) R(η_{t−1}) z + m̄ g z over the training half-width
+        of f_ext. The oldest row has no pair before it (0); phi never reads it (rows 340…399).
+        With `split`: f̂_⊥ = f̂ − (f̂ · b₃) b₃ and f̂_∥ = f̂ · b₃, b₃ = R(η_{t−1}) z, [B, 400, 4]
+        (f̂_∥ over the z half-width)."""
+        f, z_body = self.residual_force_n(x_hist, a_hist)
         if split:
             along = (f * z_body).sum(-1, keepdim=True)
             f = torch.cat([(f - along * z_body) / self.env_std[7:10], along / self.env_std[9]], -1)
@@ -185,7 +201,17 @@ class SamaPolicy(nn.Module):
             u.append(self.residual_force(x_hist, a_hist, kind == "pairs+split-force+alpha"))
         if kind in ("pairs+force+alpha", "pairs+split-force+alpha"):
             u.append(self.angular_acceleration(x_hist))
-        return self.phi(torch.cat(u, dim=-1))
+        z = self.phi(torch.cat(u, dim=-1))
+        if self.latent == "mass-force":
+            # ẑ_f,h = (<f̂_h> − (m̄ − m̂) <v̇_h>) / σ_f over the newest rows, m̂ from ẑ's mass entry
+            n = self.phi.skip_rows
+            f = self.residual_force_n(x_hist, a_hist)[0][:, :n, :2].mean(dim=1)
+            v_dot = ((x_hist[:, :n, 3:5] - x_hist[:, 1:n + 1, 3:5]) / DT_S).mean(dim=1)
+            m_bar = self.env_mean[0]
+            m_hat = m_bar + self.env_std[0] * z[:, -4:-3]
+            force = (f - (m_bar - m_hat) * v_dot) / self.env_std[7:9]
+            z = torch.cat([z[:, :-3], force, z[:, -1:]], dim=-1)
+        return z
 
 
 if __name__ == "__main__":

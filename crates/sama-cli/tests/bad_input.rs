@@ -288,6 +288,20 @@ fn a_training_config_names_its_sections() {
             "[phase1]\nobs_floor_fraction = 0.0\n",
             ["train.toml: field `phase1.obs_floor_fraction`", "in (0, 1]"],
         ),
+        (
+            "[phase1]\nlatent = \"mass\"\n",
+            [
+                "train.toml",
+                "unknown latent `mass`: expected learned or mass-force",
+            ],
+        ),
+        (
+            "[phase1]\nmethod = \"sa\"\nlatent = \"mass-force\"\n",
+            [
+                "train.toml: field `phase1.latent`",
+                "must be learned for method sa",
+            ],
+        ),
         // a run's config.toml, with its format and version, is a valid --config (tests/train.rs);
         // another format is not
         (

@@ -651,4 +651,24 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         ],
         &["config.toml", "phi_skip = false", "phi_skip = true"],
     );
+    // and another latent (a config without the key holds the paper's)
+    let other_latent = with_config(
+        "other-latent",
+        "relabels_per_label = 0",
+        "relabels_per_label = 0\nlatent = \"mass-force\"",
+    );
+    bad(
+        &[
+            "simulate",
+            "--controller",
+            "sama-true-z",
+            "--run",
+            other_latent.to_str().unwrap(),
+        ],
+        &[
+            "config.toml",
+            "phase1.latent is `mass-force`",
+            "trained with `learned`",
+        ],
+    );
 }

@@ -154,6 +154,12 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
                 config.phase1.ref_frame.as_str(),
                 w.ref_frame.as_str()
             ))
+        } else if w.latent != config.phase1.latent {
+            Some(format!(
+                "phase1.latent is `{}`, but {file} was trained with `{}`",
+                config.phase1.latent.as_str(),
+                w.latent.as_str()
+            ))
         } else {
             w.phi.as_ref().filter(|_| name == "sama").and_then(|phi| {
                 let (input, skip) = (w.phi_input, phi.skip.is_some());

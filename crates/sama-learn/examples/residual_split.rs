@@ -55,6 +55,7 @@ fn main() -> Result<(), String> {
         .forward(
             Tensor::<2>::from_data(TensorData::new(obs, [n, N_OBS]), &device),
             Tensor::<2>::from_data(TensorData::new(env, [n, N_ENV]), &device),
+            w.latent,
         )
         .into_data()
         .try_to_vec::<f32>()

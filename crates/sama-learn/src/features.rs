@@ -67,6 +67,20 @@ pub(crate) mod phi_input_serde {
     }
 }
 
+/// `latent` in config files: `"learned"` or `"mass-force"` ([`sama_policy::Latent`]).
+pub(crate) mod latent_serde {
+    use sama_policy::Latent;
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(l: &Latent, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(l.as_str())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Latent, D::Error> {
+        super::deserialize_named(d, Latent::parse, "latent", Latent::NAMES)
+    }
+}
+
 /// Writes o = [x, x_ref] into `out` (length [`N_OBS`]).
 pub fn observation(x: &State, window: &RefWindow, frame: RefFrame, out: &mut [f32]) {
     let mut x32 = [0.0f32; N_STATE];

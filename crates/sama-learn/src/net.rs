@@ -10,7 +10,7 @@ use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{activation::relu, Device, Tensor, TensorData};
 
-use crate::weights::{Dense, Mlp, PolicyWeights};
+use crate::weights::{Dense, Latent, Mlp, PolicyWeights};
 
 /// The device training runs on: burn's Flex CPU backend with autodiff.
 pub fn training_device() -> Device {
@@ -110,12 +110,25 @@ impl PolicyNet {
         }
     }
 
-    /// Normalized thrusts for a batch: `obs` `[b, 312]`, `env` `[b, 13]` (both normalized).
-    pub fn forward(&self, obs: Tensor<2>, env: Tensor<2>) -> Tensor<2> {
+    /// Normalized thrusts for a batch: `obs` `[b, 312]`, `env` `[b, 13]` (both normalized), z
+    /// as `latent` says (with [`Latent::MassForce`] its last four entries are e_n's mass and
+    /// f_ext, as `sama_policy::Policy::encode` computes them).
+    pub fn forward(&self, obs: Tensor<2>, env: Tensor<2>, latent: Latent) -> Tensor<2> {
         let input = if self.mu.is_empty() {
             obs
         } else {
-            let z = mlp_forward(&self.mu, env);
+            let z = mlp_forward(&self.mu, env.clone());
+            let z = match latent {
+                Latent::Learned => z,
+                Latent::MassForce => {
+                    let k = z.dims()[1];
+                    let learned = z.narrow(1, 0, k - 4);
+                    Tensor::cat(
+                        vec![learned, env.clone().narrow(1, 0, 1), env.narrow(1, 7, 3)],
+                        1,
+                    )
+                }
+            };
             Tensor::cat(vec![obs, z], 1)
         };
         mlp_forward(&self.pi, input)
@@ -150,6 +163,7 @@ fn adam_bytes(optim: &ModuleOptimizer) -> Result<Vec<u8>, String> {
 /// survives a checkpoint.
 pub struct Trainer {
     net: PolicyNet,
+    latent: Latent,
     optim: ModuleOptimizer,
     device: Device,
     lr: f64,
@@ -161,6 +175,7 @@ impl Trainer {
         let device = training_device();
         Trainer {
             net: PolicyNet::from_weights(w, &device),
+            latent: w.latent,
             optim: adam(None).expect("a fresh Adam needs no bytes"),
             device,
             lr,
@@ -175,7 +190,7 @@ impl Trainer {
         let o = Tensor::<2>::from_data(TensorData::new(obs, [rows, n_obs]), &self.device);
         let e = Tensor::<2>::from_data(TensorData::new(env, [rows, n_env]), &self.device);
         let a = Tensor::<2>::from_data(TensorData::new(act, [rows, n_act]), &self.device);
-        let pred = self.net.forward(o, e);
+        let pred = self.net.forward(o, e, self.latent);
         let loss = (pred - a).powi_scalar(2).mean();
         let value: f64 = loss.clone().into_scalar::<f32>() as f64;
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);

@@ -29,7 +29,7 @@ use crate::data::Dataset;
 use crate::features::{observation_scale_floor, RefFrame, N_ENV, N_OBS};
 use crate::net::Trainer;
 use crate::policy::PolicyController;
-use crate::weights::{Architecture, Normalizer, PolicyWeights, WeightsError};
+use crate::weights::{Architecture, Latent, Normalizer, PolicyWeights, WeightsError};
 
 /// A Phase-1 training method (paper §V-A).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -152,6 +152,17 @@ pub struct Phase1Config {
     /// e′ drawn from the training ranges ([`crate::collect`]). Methods with a latent only (SA
     /// cannot tell e′ from e).
     pub relabels_per_label: usize,
+    /// What z holds (our addition, session 33; `"learned"`, the default, is the paper's
+    /// z = mu(e)): `"mass-force"` puts e's normalized mass and external force in z's last four
+    /// entries, and the `sama` controller computes ẑ's horizontal force from the history
+    /// ([`sama_policy::Latent::MassForce`]). Methods with a latent only.
+    /// Written only when not the default, so that the configs and results of runs without it
+    /// stay byte for byte what they were.
+    #[serde(
+        with = "crate::features::latent_serde",
+        skip_serializing_if = "Latent::is_learned"
+    )]
+    pub latent: Latent,
 }
 
 impl Default for Phase1Config {
@@ -170,6 +181,7 @@ impl Default for Phase1Config {
             mu_hidden: 128,
             obs_floor_fraction: 0.1,
             relabels_per_label: 0,
+            latent: Latent::Learned,
         }
     }
 }
@@ -201,6 +213,16 @@ impl Phase1Config {
                     ),
                 ));
             }
+        }
+        if self.latent != Latent::Learned && !self.method.has_latent() {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase1.latent",
+                format!(
+                    "must be learned for method {} (it has no latent)",
+                    self.method
+                ),
+            ));
         }
         let f = self.obs_floor_fraction;
         if !(f > 0.0 && f <= 1.0) {
@@ -481,6 +503,17 @@ pub fn run_phase1(
                         rule,
                     });
                 }
+                if cp.weights.latent != cfg.latent {
+                    let rule = format!(
+                        "phase1.latent: the checkpoint was trained with {}, the config asks for {}",
+                        cp.weights.latent.as_str(),
+                        cfg.latent.as_str()
+                    );
+                    return Err(LearnError::File {
+                        file: "phase1 checkpoint".into(),
+                        rule,
+                    });
+                }
                 check_resume_iterations(cp.iteration, cfg.iterations, "phase1")?;
                 let trainer = Trainer::resume(&cp.weights, cfg.learning_rate, cp.optimizer)
                     .map_err(|rule| LearnError::File {
@@ -491,12 +524,13 @@ pub fn run_phase1(
             }
             None => {
                 let mut rng = seeded_rng(seed, INIT_STREAM);
-                let w = PolicyWeights::init(
+                let mut w = PolicyWeights::init(
                     &cfg.architecture(n_act),
                     cfg.ref_frame,
                     &method.to_string(),
                     &mut rng,
                 );
+                w.latent = cfg.latent;
                 let t = Trainer::new(&w, cfg.learning_rate);
                 (w, t, Dataset::new(n_act), Vec::new(), 0)
             }

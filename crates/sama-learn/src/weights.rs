@@ -36,7 +36,7 @@ use safetensors::tensor::{Dtype, SafeTensors};
 use sama_sim::process::uniform;
 
 use crate::features::{RefFrame, N_ENV, N_OBS};
-pub use sama_policy::PhiInput;
+pub use sama_policy::{Latent, PhiInput};
 
 /// The format tag in the safetensors metadata.
 pub const FORMAT: &str = "sama-policy";
@@ -358,6 +358,8 @@ pub struct PolicyWeights {
     pub phi: Option<PhiWeights>,
     /// What phi's history rows hold (metadata `phi_input`, written with phi).
     pub phi_input: PhiInput,
+    /// What z holds (metadata `latent`, written when not the paper's).
+    pub latent: Latent,
     /// Normalization of the observation o = [x, x_ref].
     pub obs_norm: Normalizer,
     /// Normalization of e.
@@ -400,6 +402,7 @@ impl PolicyWeights {
             mu,
             phi: None,
             phi_input: PhiInput::Pairs,
+            latent: Latent::Learned,
             obs_norm: Normalizer::identity(N_OBS),
             env_norm: Normalizer::identity(N_ENV),
             act_norm: Normalizer::identity(arch.n_act),
@@ -492,6 +495,9 @@ impl PolicyWeights {
             ("method".to_string(), self.method.clone()),
             ("activation".to_string(), "relu".to_string()),
         ]);
+        if self.latent != Latent::Learned {
+            meta.insert("latent".into(), self.latent.as_str().into());
+        }
         if let Some(phi) = &self.phi {
             meta.insert("phi_input".into(), self.phi_input.as_str().into());
             if phi.skip.is_some() {
@@ -649,6 +655,22 @@ impl PolicyWeights {
                 )
             })?,
         };
+        let latent = match get_meta("latent") {
+            None => Latent::Learned,
+            Some(v) => Latent::parse(&v).ok_or_else(|| {
+                werr(
+                    file,
+                    format!("metadata `latent` {}, got `{v}`", Latent::RULE),
+                )
+            })?,
+        };
+        if latent == Latent::MassForce && mu.as_ref().map_or(0, Mlp::n_out) < 4 {
+            return Err(werr(
+                file,
+                "metadata `latent` mass-force needs mu with at least 4 outputs (the mass and the \
+                 force take z's last 4)",
+            ));
+        }
         let phi = match st.tensor("phi.mlp.0.weight") {
             Err(_) => None,
             Ok(_) => {
@@ -700,6 +722,7 @@ impl PolicyWeights {
         let w = PolicyWeights {
             phi,
             phi_input,
+            latent,
             obs_norm: norm("obs", N_OBS)?,
             env_norm: norm("env", N_ENV)?,
             act_norm: norm("act", pi.n_out())?,

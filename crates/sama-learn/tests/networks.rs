@@ -4,7 +4,7 @@
 use burn::tensor::{Tensor, TensorData};
 use sama_learn::features::{RefFrame, N_ENV, N_OBS};
 use sama_learn::net::{training_device, PolicyNet};
-use sama_learn::weights::{Architecture, Normalizer, PolicyWeights};
+use sama_learn::weights::{Architecture, Latent, Normalizer, PolicyWeights};
 use sama_sim::process::{seeded_rng, uniform};
 
 fn arch(n_latent: usize) -> Architecture {
@@ -36,10 +36,17 @@ fn window_attitudes_zero(mut obs: Vec<f32>) -> Vec<f32> {
 
 /// The onboard forward pass (`sama-policy`, no_std, reading the safetensors bytes in place)
 /// equals burn's on the same weights, with observations of any values and with the window's
-/// attitudes at 0 as flight gives them.
+/// attitudes at 0 as flight gives them, and with z's last four entries e's mass and force
+/// ([`Latent::MassForce`]).
 #[test]
 fn onboard_forward_equals_burn() {
-    for (latent, as_flown) in [(8, false), (0, false), (8, true), (0, true)] {
+    for (latent, as_flown, kind) in [
+        (8, false, Latent::Learned),
+        (0, false, Latent::Learned),
+        (8, true, Latent::Learned),
+        (0, true, Latent::Learned),
+        (8, true, Latent::MassForce),
+    ] {
         let shape = |o: Vec<f32>| {
             if as_flown {
                 window_attitudes_zero(o)
@@ -49,6 +56,7 @@ fn onboard_forward_equals_burn() {
         };
         let mut rng = seeded_rng(3, 0);
         let mut w = PolicyWeights::init(&arch(latent), RefFrame::Relative, "test", &mut rng);
+        w.latent = kind;
         w.obs_norm = Normalizer::fit(&shape(random(50 * N_OBS, 7)), N_OBS, &[0.0; N_OBS]);
         w.act_norm = Normalizer::fit(&random(50 * 6, 8), 6, &[0.0; 6]);
         let rows = 5;
@@ -67,16 +75,27 @@ fn onboard_forward_equals_burn() {
         }
         let out = net.forward(
             Tensor::from_data(TensorData::new(on, [rows, N_OBS]), &device),
-            Tensor::from_data(TensorData::new(en, [rows, N_ENV]), &device),
+            Tensor::from_data(TensorData::new(en.clone(), [rows, N_ENV]), &device),
+            kind,
         );
         let burn: Vec<f32> = out.into_data().try_to_vec::<f32>().unwrap();
         let bytes = w.to_safetensors();
         let onboard = sama_policy::Policy::from_bytes(&bytes[..]).unwrap();
         assert_eq!(onboard.n_latent(), latent);
+        assert_eq!(onboard.latent(), kind);
         let mut z = vec![0.0; latent];
         let mut a = [0.0f32; 6];
         for r in 0..rows {
             onboard.encode(&env[r * N_ENV..(r + 1) * N_ENV], &mut z);
+            if kind == Latent::MassForce {
+                let e_n = &en[r * N_ENV..(r + 1) * N_ENV];
+                assert_eq!(z[4], e_n[0], "z's 5th entry is the normalized mass");
+                assert_eq!(
+                    z[5..8],
+                    e_n[7..10],
+                    "z's last three are the normalized force"
+                );
+            }
             onboard.act(&obs[r * N_OBS..(r + 1) * N_OBS], &z, &mut a);
             for j in 0..6 {
                 let b = w.act_norm.mean[j] + w.act_norm.std[j] * burn[r * 6 + j];
@@ -123,6 +142,47 @@ fn safetensors_round_trip_and_bad_files() {
     assert!(err.to_string().contains("architecture"), "{err}");
     let err = PolicyWeights::from_safetensors(b"not a file at all", "junk.bin", None).unwrap_err();
     assert!(err.to_string().contains("junk.bin"), "{err}");
+
+    // z with the mass and the force (metadata `latent`): round-trips; an unknown value, and the
+    // key on a policy without mu, are refused by both readers
+    let mut mf = w.clone();
+    mf.latent = Latent::MassForce;
+    let mf_bytes = mf.to_safetensors();
+    let back = PolicyWeights::from_safetensors(&mf_bytes, "mf.safetensors", None).unwrap();
+    assert_eq!(back, mf);
+    assert_eq!(
+        PolicyWeights::from_safetensors(&bytes, "w.safetensors", None)
+            .unwrap()
+            .latent,
+        Latent::Learned,
+        "a file without the key holds the paper's latent"
+    );
+    let unknown = {
+        let k = mf_bytes
+            .windows(10)
+            .position(|v| v == b"mass-force")
+            .unwrap();
+        let mut b = mf_bytes.clone();
+        b[k..k + 10].copy_from_slice(b"mass-fo_ce");
+        b
+    };
+    let err = PolicyWeights::from_safetensors(&unknown, "mf.safetensors", None).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "mf.safetensors: metadata `latent` must be learned or mass-force, got `mass-fo_ce`"
+    );
+    let err = sama_policy::Policy::from_bytes(&unknown[..]).unwrap_err();
+    assert_eq!(err.to_string(), "`latent`: must be learned or mass-force");
+    let mut sa = PolicyWeights::init(&arch(0), RefFrame::Relative, "sa", &mut rng);
+    sa.latent = Latent::MassForce;
+    let sa_bytes = sa.to_safetensors();
+    let err = PolicyWeights::from_safetensors(&sa_bytes, "sa.safetensors", None).unwrap_err();
+    assert!(err.to_string().contains("mass-force needs mu"), "{err}");
+    let err = sama_policy::Policy::from_bytes(&sa_bytes[..]).unwrap_err();
+    assert!(
+        err.to_string().starts_with("`latent`: mass-force needs mu"),
+        "{err}"
+    );
 
     // edits of the header (same length): both readers refuse them, and say what they found
     let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;

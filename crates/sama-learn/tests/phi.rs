@@ -443,6 +443,92 @@ fn the_split_force_is_the_force_across_and_along_the_thrust() {
     );
 }
 
+/// `latent = mass-force`: after 40 simulator steps of a tilted vehicle accelerating under a
+/// steady external force, on a mass other than the nominal, ẑ's horizontal force entries are
+/// f_ext + f_drag of the newest 8 steps (normalized) when phi's mass entry is the true mass,
+/// and off by (m̄ − m) v̇ when it is the nominal one (the correction `Latent::MassForce`
+/// documents); the other entries are phi's own.
+#[test]
+fn mass_force_estimate_is_the_external_force_under_a_steady_wind() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    use sama_learn::weights::Latent;
+    use sama_sim::{rk4_step, RigidBodyState, RotorThrusts, Vehicle, Wrench, DT_S};
+    let (mut w, _, _) = setup(PhiInput::PairsSplitForceAlpha, false);
+    w.latent = Latent::MassForce;
+    w.env_norm.std[0] = 0.3;
+    let (m_bar, sigma_m, sigma_f) = (1.3, 0.3, 2.6);
+    let vehicle = Vehicle::hexacopter();
+    let mut e = vehicle.nominal_params();
+    e.mass = 1.6;
+    (e.fext_x, e.fext_y, e.fext_z) = (-1.5, -4.0, -0.5);
+    // equal thrusts make no torque: the attitude holds, the vehicle accelerates sideways
+    let a = [2.5f32; N_ACT];
+    let f = RotorThrusts::from_slice(&[2.5; N_ACT]).expect("six rotors");
+    let (thrust_n, torque_body) = vehicle.wrench(&f, e.arm);
+    let wrench = Wrench {
+        thrust_n,
+        torque_body,
+    };
+    let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, 1.0));
+    s.velocity_world = Vector3::new(0.5, -0.3, 0.1);
+    s.attitude = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.4).into_inner();
+    let mut states = vec![s];
+    for _ in 0..40 {
+        states.push(rk4_step(states.last().unwrap(), &wrench, &e, DT_S));
+    }
+    // the newest 8 rows hold the steps t − 1 → t, t = 33…40: their mean f_ext + f_drag and v̇
+    let (mut force, mut v_dot) = (Vector3::zeros(), Vector3::zeros());
+    for t in 33..=40 {
+        let (v0, v1) = (states[t - 1].velocity_world, states[t].velocity_world);
+        force += (Vector3::new(e.fext_x, e.fext_y, e.fext_z) - e.cdv * (v0 + v1) / 2.0) / 8.0;
+        v_dot += (v1 - v0) / DT_S / 8.0;
+    }
+    assert!(
+        v_dot.xy().norm() > 2.0,
+        "the test needs an acceleration: {v_dot}"
+    );
+    let estimate = |m_hat: f64| -> Vec<f32> {
+        let mut w = w.clone();
+        let head = &mut w.phi.as_mut().expect("phi").head;
+        // ẑ = the head's bias, its mass entry m_hat
+        head.weight.iter_mut().for_each(|v| *v = 0.0);
+        head.bias[4] = ((m_hat - m_bar) / sigma_m) as f32;
+        let policy = Policy::from_bytes(w.to_safetensors()).expect("valid policy");
+        assert_eq!(policy.latent(), Latent::MassForce);
+        let x32 = |s: &RigidBodyState| s.to_state().map(|v| v as f32);
+        let mut hist = History::new();
+        policy.phi_reset(&mut hist, x32(&states[0]).as_slice());
+        for s in &states {
+            policy.phi_push(&mut hist, x32(s).as_slice(), &a);
+        }
+        let mut z_hat = vec![0.0f32; 8];
+        policy.phi_estimate(&hist, &mut z_hat);
+        // phi's own entries: the bias (the mass, f_z and the first four)
+        let bias = &w.phi.as_ref().unwrap().head.bias;
+        for k in [0, 1, 2, 3, 4, 7] {
+            assert_eq!(z_hat[k], bias[k], "entry {k} is phi's");
+        }
+        z_hat
+    };
+    let z_true = estimate(e.mass);
+    let z_nominal = estimate(m_bar);
+    for k in 0..2 {
+        let got = z_true[5 + k] as f64 * sigma_f;
+        assert!(
+            (got - force[k]).abs() < 2e-3,
+            "axis {k}: ẑ's force {got} N with the true mass, f_ext + f_drag {} N",
+            force[k]
+        );
+        let off = (m_bar - e.mass) * v_dot[k];
+        let got = z_nominal[5 + k] as f64 * sigma_f;
+        assert!(
+            (got - force[k] - off).abs() < 2e-3,
+            "axis {k}: ẑ's force {got} N with the nominal mass, expected {} N",
+            force[k] + off
+        );
+    }
+}
+
 /// The weights file `bytes` with the header text `from` replaced by `to` (of the same length).
 fn with_metadata(mut bytes: Vec<u8>, from: &[u8], to: &[u8]) -> Vec<u8> {
     assert_eq!(from.len(), to.len());

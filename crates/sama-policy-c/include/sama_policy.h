@@ -122,7 +122,8 @@ int32_t sama_policy_has_phi(const sama_policy_t *p);
 /* o (SAMA_N_OBS) from x (SAMA_N_STATE) and the window (SAMA_N_REF), in the policy's frame. */
 int32_t sama_policy_observation(const sama_policy_t *p, const float *x, const float *window,
                                 float *o);
-/* z = mu(e) (z_len ≥ n_latent), for the Phase-1 policy where e (SAMA_N_ENV) is known. */
+/* z = mu(e) (z_len ≥ n_latent), for the Phase-1 policy where e (SAMA_N_ENV) is known; with the
+ * file's metadata latent = mass-force its last four entries are e's normalized mass and force. */
 int32_t sama_policy_encode(const sama_policy_t *p, const float *e, float *z, size_t z_len);
 /* Rotor thrusts [N] (thrusts_len ≥ n_act) from o and the latent z (z_len ≥ n_latent). */
 int32_t sama_policy_act(const sama_policy_t *p, const float *o, const float *z, size_t z_len,

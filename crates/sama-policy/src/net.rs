@@ -556,11 +556,63 @@ impl HostPi {
     }
 }
 
+/// What the latent z holds (metadata `latent` of the weights file; a file without it is
+/// `learned`, the paper's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Latent {
+    /// z = mu(e_n), every entry learned (paper eq. 7).
+    Learned,
+    /// Our addition (session 33, `[phase1] latent = "mass-force"`): z's last four entries are
+    /// e's normalized mass and external force, z = (mu(e_n)₁…ₖ₋₄, m_n, f_ext,n (x, y, z in W)),
+    /// and mu's last four outputs are unused (the file keeps the paper's shapes). In flight
+    /// ([`Policy::phi_estimate`]) phi estimates the mass and f_z, and ẑ's horizontal force is
+    /// computed from the history: from paper eq. 8, the residual force on the nominal mass m̄
+    /// ([`PhiInput::PairsForce`]) is, across gravity, f̂_h = f_ext,h + f_drag,h + (m̄ − m) v̇_h, so
+    ///
+    /// ẑ_f,h = (⟨f̂_h⟩ − (m̄ − m̂) ⟨v̇_h⟩) / σ_f,  m̂ = m̄ + σ_m ẑ_m,
+    ///
+    /// with ⟨·⟩ the mean over the newest [`crate::PHI_SKIP_ROWS`] steps (v̇ by differences over
+    /// [`crate::PHI_DT_S`]) and σ the training half-widths (`norm.env.std`). This entry follows
+    /// a force past the training ranges, where phi's learned entries fall short of z
+    /// (docs/adaptation.md, sessions 32–33).
+    MassForce,
+}
+
+impl Latent {
+    /// The values [`Latent::parse`] reads, for error messages.
+    pub const NAMES: &'static str = "learned or mass-force";
+    /// The rule a `latent` value breaks when it is neither name.
+    pub const RULE: &'static str = "must be learned or mass-force";
+
+    /// The metadata value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Latent::Learned => "learned",
+            Latent::MassForce => "mass-force",
+        }
+    }
+
+    /// Whether it is the paper's [`Latent::Learned`].
+    pub fn is_learned(&self) -> bool {
+        *self == Latent::Learned
+    }
+
+    /// From the metadata value (None if it is neither).
+    pub fn parse(s: &str) -> Option<Self> {
+        [Latent::Learned, Latent::MassForce]
+            .into_iter()
+            .find(|l| l.as_str() == s)
+    }
+}
+
+/// Entries at the end of z that [`Latent::MassForce`] sets: m_n, then f_ext,n (x, y, z).
+const MASS_FORCE_ENTRIES: usize = 4;
+
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
 /// `Arc<[u8]>` or `Vec<u8>` on a host); the tensors are read in place. The layout (see
 /// `sama-learn`'s `weights` module): `pi.{0,2,4}.{weight,bias}`, `mu.{0,2}.*`,
 /// `norm.{obs,env,act}.{mean,std}`, `phi.*` after Phase 2, metadata `format = sama-policy`,
-/// `version = 1`, `ref_frame`, `phi_input` (with phi).
+/// `version = 1`, `ref_frame`, `phi_input` (with phi), `latent` (with [`Latent::MassForce`]).
 #[derive(Debug, Clone)]
 pub struct Policy<B> {
     bytes: B,
@@ -578,6 +630,7 @@ struct Layout {
     act: (F32s, F32s),
     phi: Option<PhiLayout>,
     phi_input: PhiInput,
+    latent: Latent,
     ref_frame: RefFrame,
     /// Pi's two hidden layers as hosts compute them.
     #[cfg(feature = "std")]
@@ -607,6 +660,7 @@ impl Layout {
         let data_len = bytes.len() - header_end;
 
         let (mut format, mut version, mut frame, mut phi_input) = ("", "", "", "pairs");
+        let mut latent = "learned";
         let mut activation = "relu";
         // a file without the key (the first ones with phi.skip) averages 8
         let mut skip_rows = PHI_SKIP_ROWS_STR;
@@ -617,6 +671,7 @@ impl Layout {
                     "version" => version = v,
                     "ref_frame" => frame = v,
                     "phi_input" => phi_input = v,
+                    "latent" => latent = v,
                     "activation" => activation = v,
                     "phi_skip_rows" => skip_rows = v,
                     _ => {}
@@ -645,6 +700,7 @@ impl Layout {
             "ref_frame",
         ))?;
         let phi_input = PhiInput::parse(phi_input).ok_or(err(PhiInput::RULE, "phi_input"))?;
+        let latent = Latent::parse(latent).ok_or(err(Latent::RULE, "latent"))?;
 
         // a tensor by name: its start in the data section, checked against `shape`
         let tensor = |name: &'static str, shape: &[usize]| -> Result<Option<F32s>, PolicyError> {
@@ -760,6 +816,12 @@ impl Layout {
         }
         if pi.n_in() > MAX_WIDTH {
             return Err(err("takes more inputs than MAX_WIDTH", "pi.0.weight"));
+        }
+        if latent == Latent::MassForce && n_latent < MASS_FORCE_ENTRIES {
+            return Err(err(
+                "mass-force needs mu with at least 4 outputs (the mass and the force take z's last 4)",
+                "latent",
+            ));
         }
         if let Some(mu) = mu.as_ref().filter(|mu| mu.n_in() != N_ENV) {
             let n_out = mu.layer(0).n_out;
@@ -891,6 +953,7 @@ impl Layout {
             mu,
             phi,
             phi_input,
+            latent,
             ref_frame,
         })
     }
@@ -924,7 +987,8 @@ impl<B: AsRef<[u8]>> Policy<B> {
         self.layout.pi.n_out()
     }
 
-    /// z = mu(e_n) into `z` ([`Policy::n_latent`] entries) from e (13 entries).
+    /// z = mu(e_n) into `z` ([`Policy::n_latent`] entries) from e (13 entries); with
+    /// [`Latent::MassForce`] its last four entries are e_n's mass and external force.
     pub fn encode(&self, e: &[f32], z: &mut [f32]) {
         let data = &self.bytes.as_ref()[self.layout.data..];
         if let Some(mu) = &self.layout.mu {
@@ -933,7 +997,17 @@ impl<B: AsRef<[u8]>> Policy<B> {
                 en[i] = (e[i] - self.layout.env.0.get(data, i)) / self.layout.env.1.get(data, i);
             }
             mu.forward(data, &en, z);
+            if self.layout.latent == Latent::MassForce {
+                let k = self.n_latent();
+                z[k - 4] = en[E_MASS];
+                z[k - 3..k].copy_from_slice(&en[E_FEXT..E_FEXT + 3]);
+            }
         }
+    }
+
+    /// What z holds.
+    pub fn latent(&self) -> Latent {
+        self.layout.latent
     }
 
     /// Whether the file holds the adaptation module phi (after Phase 2).
@@ -1028,7 +1102,17 @@ impl<B: AsRef<[u8]>> Policy<B> {
             let mut u = [0.0f32; PHI_MAX_INPUT];
             let prev = hist.prev.as_ref().map(|(xp, ap)| (&xp[..], &ap[..]));
             self.phi_input(x, Some(a), prev, &mut u);
-            phi.push(self.data(), hist, &u);
+            // (f̂_h [N], v̇_h [m/s²]) of this step for Latent::MassForce, 0 without a pair before
+            let mut horizontal = [[0.0f32; 2]; 2];
+            if let (Latent::MassForce, Some((xp, ap))) = (self.layout.latent, prev) {
+                let m_bar = self.layout.env.0.get(self.data(), E_MASS);
+                let (f, _) = residual_force(x, xp, &ap[..self.n_act()], m_bar);
+                for k in 0..2 {
+                    horizontal[0][k] = f[k];
+                    horizontal[1][k] = (x[3 + k] - xp[3 + k]) / PHI_DT_S;
+                }
+            }
+            phi.push(self.data(), hist, &u, horizontal);
             let (mut xp, mut ap) = ([0.0f32; N_STATE], [0.0f32; PHI_MAX_ROTORS]);
             xp.copy_from_slice(&x[..N_STATE]);
             ap[..self.n_act()].copy_from_slice(&a[..self.n_act()]);
@@ -1037,10 +1121,22 @@ impl<B: AsRef<[u8]>> Policy<B> {
         }
     }
 
-    /// ẑ_t = phi(x_{t−400:t−1}, a_{t−400:t−1}) into `z_hat` ([`Policy::n_latent`]).
+    /// ẑ_t = phi(x_{t−400:t−1}, a_{t−400:t−1}) into `z_hat` ([`Policy::n_latent`]); with
+    /// [`Latent::MassForce`] the horizontal force entries computed (its docs).
     pub fn phi_estimate(&self, hist: &History, z_hat: &mut [f32]) {
         if let Some(phi) = &self.layout.phi {
-            phi.estimate(self.data(), hist, z_hat);
+            let data = self.data();
+            phi.estimate(data, hist, z_hat);
+            if self.layout.latent == Latent::MassForce {
+                let (mean, std) = (&self.layout.env.0, &self.layout.env.1);
+                let k = self.n_latent();
+                let m_bar = mean.get(data, E_MASS);
+                let m_hat = m_bar + std.get(data, E_MASS) * z_hat[k - 4];
+                let (f, dv) = hist.horizontal_means();
+                for c in 0..2 {
+                    z_hat[k - 3 + c] = (f[c] - (m_bar - m_hat) * dv[c]) / std.get(data, E_FEXT + c);
+                }
+            }
         }
     }
 

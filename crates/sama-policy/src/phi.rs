@@ -222,6 +222,10 @@ pub struct History {
     /// f̂_n of the newest [`PHI_SKIP_ROWS`] rows (a ring; newest at `force_head`), for phi.skip.
     force: [[f32; 3]; PHI_SKIP_ROWS],
     force_head: usize,
+    /// The horizontal residual force f̂_h [N] and acceleration v̇_h [m/s²] of the same rows (at
+    /// `force_head`), for [`crate::Latent::MassForce`]; 0 where a row has no pair before it.
+    f_h: [[f32; 2]; PHI_SKIP_ROWS],
+    dv_h: [[f32; 2]; PHI_SKIP_ROWS],
 }
 
 impl Default for History {
@@ -243,7 +247,20 @@ impl History {
             row: [0.0; PHI_MAX_INPUT],
             force: [[0.0; 3]; PHI_SKIP_ROWS],
             force_head: 0,
+            f_h: [[0.0; 2]; PHI_SKIP_ROWS],
+            dv_h: [[0.0; 2]; PHI_SKIP_ROWS],
         }
+    }
+
+    /// The means of f̂_h [N] and v̇_h [m/s²] over the newest [`PHI_SKIP_ROWS`] rows.
+    pub(crate) fn horizontal_means(&self) -> ([f32; 2], [f32; 2]) {
+        let n = PHI_SKIP_ROWS as f32;
+        let mean =
+            |ring: &[[f32; 2]; PHI_SKIP_ROWS], c: usize| ring.iter().map(|v| v[c]).sum::<f32>() / n;
+        (
+            [mean(&self.f_h, 0), mean(&self.f_h, 1)],
+            [mean(&self.dv_h, 0), mean(&self.dv_h, 1)],
+        )
     }
 
     /// The last row pushed into the history (the fill row after a reset), normalized as phi
@@ -294,6 +311,8 @@ impl PhiLayout {
         hist.head = [0; 4];
         hist.force = [self.force_of(u); PHI_SKIP_ROWS];
         hist.force_head = 0;
+        hist.f_h = [[0.0; 2]; PHI_SKIP_ROWS];
+        hist.dv_h = [[0.0; 2]; PHI_SKIP_ROWS];
     }
 
     /// f̂_n of row `u` (zeros for rows without it).
@@ -305,8 +324,8 @@ impl PhiLayout {
         f
     }
 
-    /// Appends the pair `u` (the newest step).
-    pub fn push(&self, data: &[u8], hist: &mut History, u: &[f32]) {
+    /// Appends the pair `u` (the newest step), with its (f̂_h, v̇_h) (`History::f_h`).
+    pub fn push(&self, data: &[u8], hist: &mut History, u: &[f32], horizontal: [[f32; 2]; 2]) {
         let s = PHI_STRIDE;
         let h0 = (hist.head[0] + 1) % R0;
         self.project(data, u, &mut hist.d0[h0]);
@@ -322,6 +341,7 @@ impl PhiLayout {
         hist.head[3] = h3;
         let hf = (hist.force_head + 1) % PHI_SKIP_ROWS;
         hist.force[hf] = self.force_of(u);
+        [hist.f_h[hf], hist.dv_h[hf]] = horizontal;
         hist.force_head = hf;
     }
 
