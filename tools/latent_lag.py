@@ -72,7 +72,8 @@ def load(path):
 
 
 def encoder(run_dir):
-    """z = mu(e) of the run, and e's training midpoint."""
+    """z of the run from e (`SamaPolicy.encode`: mu(e), or with the mass and the force in it
+    for `latent = mass-force`), and e's training midpoint."""
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
     import torch
     from load_policy import SamaPolicy
@@ -84,7 +85,7 @@ def encoder(run_dir):
     def mu(e):
         with torch.no_grad():
             e = torch.as_tensor(e, dtype=torch.float32)
-            return policy.mu((e - policy.env_mean) / policy.env_std).double().numpy()
+            return policy.encode(e).double().numpy()
 
     return mu, policy.env_mean.double().numpy()
 

@@ -46,6 +46,7 @@ except ImportError as err:  # the one message a user needs, not a traceback
 DT_S = 0.002  # the history's step (500 Hz)
 GRAVITY = 9.81
 WINDOW_LEN = 25  # reference points, 0.04 s apart
+FORCE_ROWS = 8  # the rows the mass-force latent averages (sama_policy::PHI_SKIP_ROWS)
 
 
 def sequential(tensors, prefix):
@@ -147,14 +148,19 @@ class SamaPolicy(nn.Module):
                 rotate(ref, k, s[:, None], c[:, None])
         return torch.cat([x, ref.reshape(x.shape[0], -1)], dim=1)
 
+    def encode(self, env):
+        """z from e [B, 13] (SI units): mu(e_n), with `latent = mass-force` its last four
+        entries e_n's mass and force."""
+        e = (env - self.env_mean) / self.env_std
+        z = self.mu(e)
+        if self.latent == "mass-force":  # z = (mu(e)[:-4], m_n, f_ext_n)
+            z = torch.cat([z[..., :-4], e[..., 0:1], e[..., 7:10]], dim=-1)
+        return z
+
     def forward(self, obs, env):
         o = (obs - self.obs_mean) / self.obs_std
         if self.mu is not None:
-            e = (env - self.env_mean) / self.env_std
-            z = self.mu(e)
-            if self.latent == "mass-force":  # z = (mu(e)[:-4], m_n, f_ext_n)
-                z = torch.cat([z[..., :-4], e[..., 0:1], e[..., 7:10]], dim=-1)
-            o = torch.cat([o, z], dim=-1)
+            o = torch.cat([o, self.encode(env)], dim=-1)
         return self.act_mean + self.act_std * self.pi(o)
 
     def residual_force_n(self, x_hist, a_hist):
@@ -204,7 +210,7 @@ class SamaPolicy(nn.Module):
         z = self.phi(torch.cat(u, dim=-1))
         if self.latent == "mass-force":
             # ẑ_f,h = (<f̂_h> − (m̄ − m̂) <v̇_h>) / σ_f over the newest rows, m̂ from ẑ's mass entry
-            n = self.phi.skip_rows
+            n = FORCE_ROWS
             f = self.residual_force_n(x_hist, a_hist)[0][:, :n, :2].mean(dim=1)
             v_dot = ((x_hist[:, :n, 3:5] - x_hist[:, 1:n + 1, 3:5]) / DT_S).mean(dim=1)
             m_bar = self.env_mean[0]

@@ -302,6 +302,13 @@ fn a_training_config_names_its_sections() {
                 "must be learned for method sa",
             ],
         ),
+        (
+            "[phase1]\nlatent = \"mass-force\"\n[phase2]\naction_loss_weight = 0.1\n",
+            [
+                "train.toml: field `phase2.action_loss_weight`",
+                "must be 0 with phase1.latent = \"mass-force\"",
+            ],
+        ),
         // a run's config.toml, with its format and version, is a valid --config (tests/train.rs);
         // another format is not
         (

@@ -28,7 +28,7 @@ use crate::data::Dataset;
 use crate::finetune::Labels;
 use crate::phase1::{Checkpoint, CheckpointStore, IterationMetrics, LearnError, Phase1Config};
 use crate::phase2::{Phase2Checkpoint, Phase2Config, Phase2Store, Rollouts};
-use crate::weights::PolicyWeights;
+use crate::weights::{Latent, PolicyWeights};
 
 /// The version of the run directory layout; a directory of another version is refused.
 pub const RUN_FORMAT: u32 = 1;
@@ -126,7 +126,18 @@ impl TrainConfig {
             .validate(file)
             .map_err(|e| e.in_section("expert"))?;
         self.phase1.validate(file)?;
-        self.phase2.validate(file)
+        self.phase2.validate(file)?;
+        // the action loss runs pi on phi's raw ẑ, whose horizontal force entries the
+        // mass-force latent replaces in flight
+        if self.phase1.latent != Latent::Learned && self.phase2.action_loss_weight > 0.0 {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase2.action_loss_weight",
+                "must be 0 with phase1.latent = \"mass-force\" (it would train phi on entries \
+                 that flight replaces)",
+            ));
+        }
+        Ok(())
     }
 }
 

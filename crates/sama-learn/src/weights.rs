@@ -25,7 +25,8 @@
 //! residual force (3 entries, `sama_policy::PhiInput`) and `phi.mlp.0` takes 12 + rotors + 3;
 //! with `pairs+force+alpha` the angular acceleration follows (3 more: 12 + rotors + 6).
 //!
-//! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`, `phi_input`. The policy is
+//! and metadata `format = sama-policy`, `version`, `ref_frame`, `method`, `phi_input`, and
+//! `latent = mass-force` where z holds e's mass and force (`sama_policy::Latent`). The policy is
 //! a = denorm(pi([o_n, z])) with z = mu(e_n) (paper eq. 6–7); SA is a = denorm(pi(o_n)).
 
 use std::collections::BTreeMap;
@@ -417,6 +418,8 @@ impl PolicyWeights {
         PolicyWeights {
             mu: None,
             phi: None,
+            // z is an input here, whatever it holds
+            latent: Latent::Learned,
             ..self.clone()
         }
     }

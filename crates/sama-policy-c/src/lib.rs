@@ -426,7 +426,9 @@ pub unsafe extern "C" fn sama_policy_observation(
 /// z = mu(e) (`z_len` ≥ n_latent entries written n_latent) from e (`SAMA_N_ENV`: mass [kg],
 /// inertia x, y, z [kg m²], translational drag [N s/m], rotational drag [N m s/rad], arm length
 /// [m], external force x, y, z [N] world frame, external torque x, y, z [N m] body frame) —
-/// for flying the Phase-1 policy where e is known. An SA policy writes nothing.
+/// for flying the Phase-1 policy where e is known. With the file's metadata `latent =
+/// mass-force` z's last four entries are e's normalized mass and force (`Policy::encode`). An SA
+/// policy writes nothing.
 ///
 /// # Safety
 /// `p` is NULL or points to a `sama_policy_t`; `e` is NULL or points to `SAMA_N_ENV` floats;

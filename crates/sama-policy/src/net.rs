@@ -578,11 +578,18 @@ pub enum Latent {
     MassForce,
 }
 
+/// The values [`Latent::parse`] reads, in the words of an error message.
+macro_rules! latent_names {
+    () => {
+        "learned or mass-force"
+    };
+}
+
 impl Latent {
     /// The values [`Latent::parse`] reads, for error messages.
-    pub const NAMES: &'static str = "learned or mass-force";
+    pub const NAMES: &'static str = latent_names!();
     /// The rule a `latent` value breaks when it is neither name.
-    pub const RULE: &'static str = "must be learned or mass-force";
+    pub const RULE: &'static str = concat!("must be ", latent_names!());
 
     /// The metadata value.
     pub const fn as_str(self) -> &'static str {
@@ -605,7 +612,8 @@ impl Latent {
     }
 }
 
-/// Entries at the end of z that [`Latent::MassForce`] sets: m_n, then f_ext,n (x, y, z).
+/// Entries at the end of z that [`Latent::MassForce`] sets: m_n, then f_ext,n (x, y, z) (burn's
+/// `PolicyNet::forward` in `sama-learn` builds the same).
 const MASS_FORCE_ENTRIES: usize = 4;
 
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
@@ -998,9 +1006,9 @@ impl<B: AsRef<[u8]>> Policy<B> {
             }
             mu.forward(data, &en, z);
             if self.layout.latent == Latent::MassForce {
-                let k = self.n_latent();
-                z[k - 4] = en[E_MASS];
-                z[k - 3..k].copy_from_slice(&en[E_FEXT..E_FEXT + 3]);
+                let m = self.n_latent() - MASS_FORCE_ENTRIES;
+                z[m] = en[E_MASS];
+                z[m + 1..m + 4].copy_from_slice(&en[E_FEXT..E_FEXT + 3]);
             }
         }
     }
@@ -1129,12 +1137,12 @@ impl<B: AsRef<[u8]>> Policy<B> {
             phi.estimate(data, hist, z_hat);
             if self.layout.latent == Latent::MassForce {
                 let (mean, std) = (&self.layout.env.0, &self.layout.env.1);
-                let k = self.n_latent();
+                let m = self.n_latent() - MASS_FORCE_ENTRIES;
                 let m_bar = mean.get(data, E_MASS);
-                let m_hat = m_bar + std.get(data, E_MASS) * z_hat[k - 4];
+                let m_hat = m_bar + std.get(data, E_MASS) * z_hat[m];
                 let (f, dv) = hist.horizontal_means();
                 for c in 0..2 {
-                    z_hat[k - 3 + c] = (f[c] - (m_bar - m_hat) * dv[c]) / std.get(data, E_FEXT + c);
+                    z_hat[m + 1 + c] = (f[c] - (m_bar - m_hat) * dv[c]) / std.get(data, E_FEXT + c);
                 }
             }
         }
