@@ -649,25 +649,40 @@ impl PolicyWeights {
                 ));
             }
         }
-        let phi_input = match get_meta("phi_input") {
-            None => PhiInput::Pairs,
-            Some(v) => PhiInput::parse(&v).ok_or_else(|| {
-                werr(
-                    file,
-                    format!("metadata `phi_input` {}, got `{v}`", PhiInput::RULE),
-                )
-            })?,
-        };
-        let latent = match get_meta("latent") {
-            None => Latent::Learned,
-            Some(v) => Latent::parse(&v).ok_or_else(|| {
-                werr(
-                    file,
-                    format!("metadata `latent` {}, got `{v}`", Latent::RULE),
-                )
-            })?,
-        };
-        if latent == Latent::MassForce && mu.as_ref().map_or(0, Mlp::n_out) < 4 {
+        // a named value of the metadata, `default` without the key
+        fn named<T>(
+            file: &str,
+            value: Option<String>,
+            key: &str,
+            default: T,
+            parse: fn(&str) -> Option<T>,
+            rule: &str,
+        ) -> Result<T, WeightsError> {
+            match value {
+                None => Ok(default),
+                Some(v) => parse(&v)
+                    .ok_or_else(|| werr(file, format!("metadata `{key}` {rule}, got `{v}`"))),
+            }
+        }
+        let phi_input = named(
+            file,
+            get_meta("phi_input"),
+            "phi_input",
+            PhiInput::Pairs,
+            PhiInput::parse,
+            PhiInput::RULE,
+        )?;
+        let latent = named(
+            file,
+            get_meta("latent"),
+            "latent",
+            Latent::Learned,
+            Latent::parse,
+            Latent::RULE,
+        )?;
+        if latent == Latent::MassForce
+            && mu.as_ref().map_or(0, Mlp::n_out) < sama_policy::MASS_FORCE_ENTRIES
+        {
             return Err(werr(
                 file,
                 "metadata `latent` mass-force needs mu with at least 4 outputs (the mass and the \

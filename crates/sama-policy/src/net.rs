@@ -614,7 +614,7 @@ impl Latent {
 
 /// Entries at the end of z that [`Latent::MassForce`] sets: m_n, then f_ext,n (x, y, z) (burn's
 /// `PolicyNet::forward` in `sama-learn` builds the same).
-const MASS_FORCE_ENTRIES: usize = 4;
+pub const MASS_FORCE_ENTRIES: usize = 4;
 
 /// The learned policy over the bytes of a safetensors file, held as `B` (`&[u8]` onboard, an
 /// `Arc<[u8]>` or `Vec<u8>` on a host); the tensors are read in place. The layout (see
