@@ -1,5 +1,6 @@
 //! Phase 1 at a small size: parallel collection equals serial, a run stopped mid-iteration
-//! and resumed ends with the same weights as one that was not, the tube labels follow the
+//! and resumed ends with the same weights as one that was not (a resume whose method or latent
+//! is not the checkpoint's is refused), the tube labels follow the
 //! expert's ancillary law, and the counterfactual labels are a fresh expert's under e′.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -12,7 +13,7 @@ use sama_learn::collect::{collect_demo, collect_demos, Demo};
 use sama_learn::phase1::{
     run_phase1, IterationMetrics, MemoryStore, Method, Phase1Config, Progress, Quiet,
 };
-use sama_learn::weights::PolicyWeights;
+use sama_learn::weights::{Latent, PolicyWeights};
 use sama_sim::{Controller, Observation, RigidBodyState};
 
 fn small(method: Method) -> Phase1Config {
@@ -212,6 +213,23 @@ fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
         0,
         "only iteration 0 was saved"
     );
+    // a config that is not the checkpoint's is refused, naming the field, and leaves it alone
+    let other_latent = Phase1Config {
+        latent: Latent::MassForce,
+        ..cfg.clone()
+    };
+    let other_method = Phase1Config {
+        method: Method::Sama(25),
+        ..cfg.clone()
+    };
+    for (other, field) in [
+        (other_latent, "phase1.latent"),
+        (other_method, "phase1.method"),
+    ] {
+        let err = run_phase1(&setup, &other, 7, &w.scenario, &mut store, &Quiet).unwrap_err();
+        assert!(err.to_string().contains(field), "{field}: {err}");
+        assert_eq!(store.latest.as_ref().unwrap().iteration, 0, "{field}");
+    }
     let resumed = run_phase1(&setup, &cfg, 7, &w.scenario, &mut store, &Quiet).unwrap();
     for (a, b) in resumed.metrics.iter().zip(&straight.metrics) {
         eprintln!(
