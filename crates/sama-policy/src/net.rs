@@ -1053,6 +1053,18 @@ impl<B: AsRef<[u8]>> Policy<B> {
         prev: Option<(&[f32], &[f32])>,
         u: &mut [f32],
     ) {
+        self.phi_row(x, a, prev, u);
+    }
+
+    /// [`Policy::phi_input`], returning the residual force f̂ on the nominal mass [N, world
+    /// frame] when the row holds it (a pair before, an input with f̂), for [`Policy::phi_push`].
+    fn phi_row(
+        &self,
+        x: &[f32],
+        a: Option<&[f32]>,
+        prev: Option<(&[f32], &[f32])>,
+        u: &mut [f32],
+    ) -> Option<[f32; 3]> {
         let data = self.data();
         let (obs, act, env) = (self.layout.obs, self.layout.act, self.layout.env);
         for i in 0..N_STATE {
@@ -1068,10 +1080,12 @@ impl<B: AsRef<[u8]>> Policy<B> {
         // the entries after the pair: 0 without a pair before this one
         let pair = N_STATE + n_act;
         u[pair..self.phi_input_len()].fill(0.0);
-        let Some((xp, ap)) = prev else { return };
+        let (xp, ap) = prev?;
         let input = self.layout.phi_input;
+        let mut force = None;
         if input != PhiInput::Pairs {
             let (mut f, b3) = residual_force(x, xp, &ap[..n_act], env.0.get(data, E_MASS));
+            force = Some(f);
             if input == PhiInput::PairsSplitForceAlpha {
                 // f̂_⊥ = f̂ − (f̂ · b₃) b₃, then f̂_∥ = f̂ · b₃
                 let along: f32 = (0..3).map(|k| f[k] * b3[k]).sum();
@@ -1091,6 +1105,7 @@ impl<B: AsRef<[u8]>> Policy<B> {
                     / env.1.get(data, E_TEXT + k);
             }
         }
+        force
     }
 
     /// Starts an episode: the history as 400 copies of (x₀, mean thrust) (see [`History`]).
@@ -1109,12 +1124,15 @@ impl<B: AsRef<[u8]>> Policy<B> {
         if let Some(phi) = &self.layout.phi {
             let mut u = [0.0f32; PHI_MAX_INPUT];
             let prev = hist.prev.as_ref().map(|(xp, ap)| (&xp[..], &ap[..]));
-            self.phi_input(x, Some(a), prev, &mut u);
+            let row_force = self.phi_row(x, Some(a), prev, &mut u);
             // (f̂_h [N], v̇_h [m/s²]) of this step for Latent::MassForce, 0 without a pair before
             let mut horizontal = [[0.0f32; 2]; 2];
             if let (Latent::MassForce, Some((xp, ap))) = (self.layout.latent, prev) {
-                let m_bar = self.layout.env.0.get(self.data(), E_MASS);
-                let (f, _) = residual_force(x, xp, &ap[..self.n_act()], m_bar);
+                // the row's f̂ where it has one (the same bits), else computed here
+                let f = row_force.unwrap_or_else(|| {
+                    let m_bar = self.layout.env.0.get(self.data(), E_MASS);
+                    residual_force(x, xp, &ap[..self.n_act()], m_bar).0
+                });
                 for k in 0..2 {
                     horizontal[0][k] = f[k];
                     horizontal[1][k] = (x[3 + k] - xp[3 + k]) / PHI_DT_S;
