@@ -47,6 +47,14 @@ DT_S = 0.002  # the history's step (500 Hz)
 GRAVITY = 9.81
 WINDOW_LEN = 25  # reference points, 0.04 s apart
 FORCE_ROWS = 8  # the rows the mass-force latent averages (sama_policy::PHI_SKIP_ROWS)
+# Entries of e (SI units, `sama_sim::EnvParams::NAMES` order; sama_policy::E_MASS, E_INERTIA,
+# E_FEXT, E_TEXT)
+E_MASS = 0
+E_INERTIA = slice(1, 4)
+E_FEXT = slice(7, 10)
+E_FEXT_XY = slice(7, 9)
+E_FEXT_Z = 9
+E_TEXT = slice(10, 13)
 
 
 def sequential(tensors, prefix):
@@ -154,7 +162,7 @@ class SamaPolicy(nn.Module):
         e = (env - self.env_mean) / self.env_std
         z = self.mu(e)
         if self.latent == "mass-force":  # z = (mu(e)[:-4], m_n, f_ext_n)
-            z = torch.cat([z[..., :-4], e[..., 0:1], e[..., 7:10]], dim=-1)
+            z = torch.cat([z[..., :-4], e[..., E_MASS:E_MASS + 1], e[..., E_FEXT]], dim=-1)
         return z
 
     def forward(self, obs, env):
@@ -165,7 +173,7 @@ class SamaPolicy(nn.Module):
 
     def residual_force_n(self, x_hist, a_hist):
         """f̂ of each row from the row after it [N] [B, 399, 3] (see `residual_force`)."""
-        m = self.env_mean[0]
+        m = self.env_mean[E_MASS]
         prev_x, prev_a = x_hist[:, 1:], a_hist[:, 1:]
         (sr, cr), (sp, cp), (sy, cy) = (
             (torch.sin(prev_x[..., k]), torch.cos(prev_x[..., k])) for k in (6, 7, 8)
@@ -186,17 +194,17 @@ class SamaPolicy(nn.Module):
         f, z_body = self.residual_force_n(x_hist, a_hist)
         if split:
             along = (f * z_body).sum(-1, keepdim=True)
-            f = torch.cat([(f - along * z_body) / self.env_std[7:10], along / self.env_std[9]], -1)
+            f = torch.cat([(f - along * z_body) / self.env_std[E_FEXT], along / self.env_std[E_FEXT_Z]], -1)
         else:
-            f = f / self.env_std[7:10]
+            f = f / self.env_std[E_FEXT]
         return torch.cat([f, torch.zeros_like(f[:, :1])], dim=1)
 
     def angular_acceleration(self, x_hist):
         """α̂ of each row from the row after it, normalized [B, 400, 3]: J̄ (ω_t − ω_{t−1}) / Δt
         over the training half-width of tau_ext; 0 in the oldest row, as the force."""
-        a = self.env_mean[1:4] * (x_hist[:, :-1, 9:12] - x_hist[:, 1:, 9:12]) / DT_S
+        a = self.env_mean[E_INERTIA] * (x_hist[:, :-1, 9:12] - x_hist[:, 1:, 9:12]) / DT_S
         a = torch.cat([a, torch.zeros_like(a[:, :1])], dim=1)
-        return a / self.env_std[10:13]
+        return a / self.env_std[E_TEXT]
 
     def estimate(self, x_hist, a_hist):
         """ẑ from states [B, 400, 12] and rotor thrusts [B, 400, rotors], newest first."""
@@ -213,9 +221,9 @@ class SamaPolicy(nn.Module):
             n = FORCE_ROWS
             f = self.residual_force_n(x_hist, a_hist)[0][:, :n, :2].mean(dim=1)
             v_dot = ((x_hist[:, :n, 3:5] - x_hist[:, 1:n + 1, 3:5]) / DT_S).mean(dim=1)
-            m_bar = self.env_mean[0]
-            m_hat = m_bar + self.env_std[0] * z[:, -4:-3]
-            force = (f - (m_bar - m_hat) * v_dot) / self.env_std[7:9]
+            m_bar = self.env_mean[E_MASS]
+            m_hat = m_bar + self.env_std[E_MASS] * z[:, -4:-3]
+            force = (f - (m_bar - m_hat) * v_dot) / self.env_std[E_FEXT_XY]
             z = torch.cat([z[:, :-3], force, z[:, -1:]], dim=-1)
         return z
 

@@ -127,3 +127,28 @@ pub fn observation_scale_floor(bounds: &StateBounds, fraction: f64) -> Vec<f32> 
     }
     floor
 }
+
+#[cfg(test)]
+mod tests {
+    use sama_sim::EnvParams;
+
+    /// `environment` writes e in the simulator's order; `sama-policy` (which cannot depend on
+    /// the simulator) reads the mass, the inertia and the external wrench from it by index.
+    #[test]
+    fn the_policy_crate_reads_e_by_the_simulator_s_names() {
+        let names = EnvParams::NAMES;
+        assert_eq!(names[sama_policy::E_MASS], "mass");
+        assert_eq!(
+            names[sama_policy::E_INERTIA..sama_policy::E_INERTIA + 3],
+            ["jx", "jy", "jz"]
+        );
+        assert_eq!(
+            names[sama_policy::E_FEXT..sama_policy::E_FEXT + 3],
+            ["fext_x", "fext_y", "fext_z"]
+        );
+        assert_eq!(
+            names[sama_policy::E_TEXT..sama_policy::E_TEXT + 3],
+            ["text_x", "text_y", "text_z"]
+        );
+    }
+}

@@ -121,13 +121,12 @@ impl PolicyNet {
             let z = match latent {
                 Latent::Learned => z,
                 Latent::MassForce => {
-                    // e_n's mass (entry 0) and f_ext (entries 7…9), as `Policy::encode`
+                    // e_n's mass and f_ext, as `Policy::encode`
                     let k = z.dims()[1];
                     let learned = z.narrow(1, 0, k - sama_policy::MASS_FORCE_ENTRIES);
-                    Tensor::cat(
-                        vec![learned, env.clone().narrow(1, 0, 1), env.narrow(1, 7, 3)],
-                        1,
-                    )
+                    let mass = env.clone().narrow(1, sama_policy::E_MASS, 1);
+                    let force = env.narrow(1, sama_policy::E_FEXT, 3);
+                    Tensor::cat(vec![learned, mass, force], 1)
                 }
             };
             Tensor::cat(vec![obs, z], 1)

@@ -21,7 +21,10 @@ mod json;
 mod net;
 mod phi;
 
-pub use net::{Latent, Policy, PolicyError, Shape, MASS_FORCE_ENTRIES, MAX_WIDTH};
+pub use net::{
+    Latent, Policy, PolicyError, Shape, E_FEXT, E_INERTIA, E_MASS, E_TEXT, MASS_FORCE_ENTRIES,
+    MAX_WIDTH,
+};
 pub use phi::{
     History, PhiInput, GRAVITY_M_S2, PHI_CHANNELS, PHI_CONVS, PHI_DT_S, PHI_FLAT, PHI_HISTORY,
     PHI_KERNEL, PHI_MAX_INPUT, PHI_MAX_ROTORS, PHI_OUT_LEN, PHI_SKIP_ROWS, PHI_STRIDE,

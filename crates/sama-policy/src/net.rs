@@ -1234,11 +1234,15 @@ const BIAS_NAMES: [[&str; MAX_LAYERS + 1]; 2] = [
     ],
 ];
 
-/// Indices of the mass, the inertia, f_ext and τ_ext in e (and in `norm.env`).
-const E_MASS: usize = 0;
-const E_INERTIA: usize = 1;
-const E_FEXT: usize = 7;
-const E_TEXT: usize = 10;
+/// Index of the mass in e (and in `norm.env`), in the order of `sama_sim::EnvParams::NAMES`
+/// (this crate cannot depend on the simulator; a test in `sama-learn` checks the two agree).
+pub const E_MASS: usize = 0;
+/// Index of J_x in e; J_y, J_z follow.
+pub const E_INERTIA: usize = 1;
+/// Index of f_ext,x in e; f_ext,y, f_ext,z follow.
+pub const E_FEXT: usize = 7;
+/// Index of τ_ext,x in e; τ_ext,y, τ_ext,z follow.
+pub const E_TEXT: usize = 10;
 
 /// The residual force of paper eq. 8 on the nominal mass `m_nom` [N, world frame] over the step
 /// from `(x_prev, a_prev)` to the state `x` ([`PhiInput::PairsForce`]), and the body's z axis
