@@ -29,31 +29,17 @@ Example (30 realizations, as `sama eval --episodes 30`):
 
 Needs: Python 3 alone.
 """
-import csv
 import math
 import sys
 
-E_NAMES = ["mass", "jx", "jy", "jz", "cdv", "cdw", "arm",
-           "fext_x", "fext_y", "fext_z", "text_x", "text_y", "text_z"]
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from sama_log import ENV_COLUMNS, read_latents  # noqa: E402
 
 
 def read(path):
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        sys.exit(f"{path}: no rows")
-    k = 0
-    while f"z{k + 1}" in rows[0] and f"zhat{k + 1}" in rows[0]:
-        k += 1
-    if k == 0:
-        sys.exit(f"{path}: no z1/zhat1 columns (a `sama simulate --controller sama` log has them)")
-    missing = [n for n in E_NAMES if n not in rows[0]]
-    if missing:
-        sys.exit(f"{path}: no column {missing[0]}")
-    z = [[float(r[f"z{d + 1}"]) for r in rows] for d in range(k)]
-    zh = [[float(r[f"zhat{d + 1}"]) for r in rows] for d in range(k)]
-    e = [[float(r[n]) for r in rows] for n in E_NAMES]
-    return z, zh, e
+    """z, ẑ and e of one log, entry by entry (columns)."""
+    z, zh, e = read_latents(path)
+    return [list(c) for c in zip(*z)], [list(c) for c in zip(*zh)], [list(c) for c in zip(*e)]
 
 
 def pearson(a, b):
@@ -77,7 +63,7 @@ def main():
         if k is None:
             k = len(z)
             res, tot = [0.0] * k, [0.0] * k
-            z_sub, e_sub = [[] for _ in range(k)], [[] for _ in E_NAMES]
+            z_sub, e_sub = [[] for _ in range(k)], [[] for _ in ENV_COLUMNS]
         elif len(z) != k:
             sys.exit(f"{path}: {len(z)} entries of z, the first log has {k}")
         sr = st = 0.0
@@ -90,7 +76,7 @@ def main():
             sr += r
             st += t
             z_sub[d] += z[d][::100]
-        for i in range(len(E_NAMES)):
+        for i in range(len(ENV_COLUMNS)):
             e_sub[i] += e[i][::100]
         if st > 0:
             pooled.append(1.0 - sr / st)
@@ -99,7 +85,7 @@ def main():
     rs, ts = sum(res), sum(tot)
     for d in range(k):
         r2 = f"{1.0 - res[d] / tot[d]:+.3f}" if tot[d] > 0 else "  —   "
-        corr = sorted(((abs(pearson(e_sub[i], z_sub[d])), n) for i, n in enumerate(E_NAMES)),
+        corr = sorted(((abs(pearson(e_sub[i], z_sub[d])), n) for i, n in enumerate(ENV_COLUMNS)),
                       reverse=True)
         print(f"z{d + 1}: R² {r2}, share of tot {tot[d] / ts if ts else 0:.2f}, "
               f"share of res {res[d] / rs if rs else 0:.2f}; follows {corr[0][1]} "

@@ -19,10 +19,12 @@ or with the mass alone on time; and with the external torque or force alone late
 time). They say which entries an estimate must see how soon.
 Needs: numpy (and with --run, torch and safetensors for tools/load_policy.py).
 """
-import csv
 import sys
 
 import numpy as np
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from sama_log import read_latents  # noqa: E402
 
 DT_S = 0.002  # the simulator's step (the log has one row per step)
 LAGS_S = [0.02, 0.05, 0.1, 0.2, 0.4]
@@ -38,9 +40,7 @@ def lagged(z, steps):
     return np.vstack([np.repeat(z[:1], steps, axis=0), z[:-steps]])
 
 
-# The environment vector's columns in a log (docs/simulator.md), and its groups.
-ENV_COLUMNS = ["mass", "jx", "jy", "jz", "cdv", "cdw", "arm",
-               "fext_x", "fext_y", "fext_z", "text_x", "text_y", "text_z"]
+# The groups of the environment vector's columns (`sama_log.ENV_COLUMNS`).
 MASS, OTHER_MODEL = [0], list(range(1, 7))
 FORCE, TORQUE = list(range(7, 10)), list(range(10, 13))
 # (label, [(entries, lag in s or None for the training midpoint), ...]); the entries not named
@@ -60,15 +60,8 @@ GROUP_ORACLES = [
 
 
 def load(path):
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows or "zhat1" not in rows[0]:
-        sys.exit(f"{path}: no zhat columns (log a `sama` controller with --out)")
-    dims = sum(1 for k in rows[0] if k.startswith("zhat"))
-    z = np.array([[float(r[f"z{d}"]) for d in range(1, dims + 1)] for r in rows])
-    zhat = np.array([[float(r[f"zhat{d}"]) for d in range(1, dims + 1)] for r in rows])
-    e = np.array([[float(r[c]) for c in ENV_COLUMNS] for r in rows])
-    return z, zhat, e
+    z, zhat, e = read_latents(path)
+    return np.array(z), np.array(zhat), np.array(e)
 
 
 def encoder(run_dir):
