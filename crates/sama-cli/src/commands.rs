@@ -19,7 +19,7 @@ use sama_sim::{
     EpisodeSummary, Scenario, Trajectory, Vehicle, DT_S, N_LATENT,
 };
 
-use crate::output::{atomic_write, rows, rows_dyn};
+use crate::output::{atomic_write, count, rows, rows_dyn};
 
 /// Arguments of `sama simulate`.
 #[derive(Args, Debug)]
@@ -168,7 +168,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         latent_r2_per_dim: r2.map(|r| r.1),
     };
     say!(
-        "{} on {} / {} (seed {}): {}, APE {:.4} m, max error {:.4} m, {} violations, {} solver failures, {} steps in {:.3} s",
+        "{} on {} / {} (seed {}): {}, APE {:.4} m, max error {:.4} m, {}, {}, {} in {:.3} s",
         summary.controller,
         summary.trajectory,
         summary.scenario,
@@ -176,9 +176,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         s.end.describe(),
         s.ape_m,
         s.max_error_m,
-        s.violations,
-        s.solver_failures,
-        s.steps,
+        count(s.violations, "violation"),
+        count(s.solver_failures, "solver failure"),
+        count(s.steps, "step"),
         wall_s
     );
     if let Some((pooled, per_dim)) = r2 {
@@ -554,7 +554,7 @@ fn not_robust(seeds: &[u64], episodes: &[EpisodeSummary]) -> (Vec<serde_json::Va
     let line = bad
         .iter()
         .map(|(seed, e)| match e.end {
-            EpisodeEnd::Completed => format!("{seed} ({} steps outside X)", e.violations),
+            EpisodeEnd::Completed => format!("{seed} ({} outside X)", count(e.violations, "step")),
             EpisodeEnd::Diverged { reason, .. } => format!(
                 "{seed} (diverged at {:.2} s: {})",
                 e.steps as f64 * DT_S,
@@ -648,7 +648,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         let start = Instant::now();
         let (row, episodes) = sama_eval::evaluate_episodes(name, proto, &setup, &seeds)?;
         say!(
-            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} episodes ({:.1} s)",
+            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} ({:.1} s)",
             row.summary.ape_mean_m,
             row.summary.ape_std_m,
             100.0 * row.summary.robustness,
@@ -657,7 +657,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             } else {
                 format!(", R² of ẑ {r:.3}")
             }),
-            args.episodes,
+            count(args.episodes, "episode"),
             start.elapsed().as_secs_f64()
         );
         let (bad, line) = not_robust(&seeds, &episodes);

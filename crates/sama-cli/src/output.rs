@@ -24,6 +24,15 @@ pub fn print_json(value: &impl serde::Serialize) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("stdout: cannot write the JSON document: {e}"))
 }
 
+/// `n` and the noun, plural unless n is 1: "1 step", "2 steps", "0 solver failures".
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
 /// A matrix as a row-major array of rows.
 pub fn rows<const R: usize, const C: usize, S: Storage<f64, Const<R>, Const<C>>>(
     m: &Matrix<f64, Const<R>, Const<C>, S>,
@@ -38,4 +47,16 @@ pub fn rows_dyn(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::count;
+
+    #[test]
+    fn counts_are_singular_only_for_one() {
+        assert_eq!(count(1, "step"), "1 step");
+        assert_eq!(count(0, "violation"), "0 violations");
+        assert_eq!(count(5000, "solver failure"), "5000 solver failures");
+    }
 }

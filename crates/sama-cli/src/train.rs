@@ -11,6 +11,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use crate::output::count;
 use sama_eval::train::TrainWorld;
 use sama_learn::phase1::{evaluate_student, final_eval_seeds, IterationMetrics, Method, Progress};
 use sama_learn::phase2::evaluate_sama;
@@ -101,8 +102,8 @@ impl Progress for Bars {
 
     fn iteration(&self, m: &IterationMetrics) {
         let (what, runs, rows) = match m.phase {
-            2 => ("phase 2 iteration", "rollouts", "windows"),
-            _ => ("iteration", "demos", "samples"),
+            2 => ("phase 2 iteration", "rollout", "window"),
+            _ => ("iteration", "demo", "sample"),
         };
         let r2 = m
             .latent_r2
@@ -113,10 +114,10 @@ impl Progress for Bars {
                 format!(", pi fine-tuned on ẑ: loss {l:.5}")
             });
         say!(
-            "{what} {}: {} {runs}, {} {rows}, loss {:.5}, eval APE {:.4} m, robustness {:.0} %{r2}, {:.1} s so far",
+            "{what} {}: {}, {}, loss {:.5}, eval APE {:.4} m, robustness {:.0} %{r2}, {:.1} s so far",
             m.iteration,
-            m.demos,
-            m.samples,
+            count(m.demos, runs),
+            count(m.samples, rows),
             m.loss,
             m.eval_ape_m,
             100.0 * m.eval_robustness,
