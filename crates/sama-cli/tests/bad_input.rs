@@ -309,6 +309,21 @@ fn a_training_config_names_its_sections() {
                 "must be 0 with phase1.latent = \"mass-force\"",
             ],
         ),
+        (
+            "[phase1]\nplan_stages = [10, 26]\n",
+            [
+                "train.toml: field `phase1.plan_stages`",
+                "increasing stages of the expert's plan in 1..=25",
+            ],
+        ),
+        (
+            "[phase1]\nplan_stages = [20, 10]\n",
+            ["train.toml: field `phase1.plan_stages`", "got [20, 10]"],
+        ),
+        (
+            "[phase1]\nplan_stages = [0]\n",
+            ["train.toml: field `phase1.plan_stages`", "in 1..=25"],
+        ),
         // a run's config.toml, with its format and version, is a valid --config (tests/train.rs);
         // another format is not
         (

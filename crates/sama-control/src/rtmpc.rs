@@ -513,6 +513,8 @@ const DESIGN_CACHE_SIZE: usize = 64;
 #[derive(Debug, Clone)]
 struct Plan {
     u: Vec<SVector<f64, NU>>,
+    /// The nominal states x̌₀*…x̌_N* of the solve (heading frame of the plan).
+    x: Vec<State>,
     /// The nominal state x̌ now (propagated at the control step since the solve).
     x_nom: State,
     /// Control steps since the solve.
@@ -544,6 +546,14 @@ impl TubeView<'_> {
         let p = self.plan;
         let x_plus = p.frame.unrotate(&(p.x_nom + delta));
         (x_plus, p.u[0] + p.design.K * delta)
+    }
+
+    /// The plan's nominal state x̌_k* at stage k (k·dt_plan after the solve; k = 0…N) in the
+    /// world frame: where the nominal model goes under the e that the solve held constant. None
+    /// past the horizon.
+    pub fn plan_state(&self, k: usize) -> Option<State> {
+        let p = self.plan;
+        p.x.get(k).map(|x| p.frame.unrotate(x))
     }
 }
 
@@ -632,6 +642,7 @@ pub struct Rtmpc {
     qp: OcpQp<NX, NU>,
     plan: Option<Plan>,
     spare_u: Vec<SVector<f64, NU>>,
+    spare_x: Vec<State>,
     stats: RtmpcStats,
     last_status: Option<QpStatus>,
 }
@@ -652,6 +663,7 @@ impl Rtmpc {
             qp: OcpQp::zeros(n),
             plan: None,
             spare_u: Vec::new(),
+            spare_x: Vec::new(),
             stats: RtmpcStats::default(),
             last_status: None,
         }
@@ -808,10 +820,12 @@ impl Rtmpc {
         } else {
             (self.coupled.states(), self.coupled.inputs())
         };
-        // the new plan's inputs go into the spare buffer (no allocation per step); a failed solve
-        // leaves the previous plan in place for the fallback
+        // the new plan's inputs and states go into the spare buffers (no allocation per step); a
+        // failed solve leaves the previous plan in place for the fallback
         let mut plan_u = std::mem::take(&mut self.spare_u);
+        let mut plan_x = std::mem::take(&mut self.spare_x);
         plan_u.clear();
+        plan_x.clear();
         let mut x0 = None;
         if status == QpStatus::Solved || recovered {
             if recovered {
@@ -819,6 +833,7 @@ impl Rtmpc {
             }
             x0 = Some(solved.0[0]);
             plan_u.extend_from_slice(solved.1);
+            plan_x.extend_from_slice(solved.0);
         } else {
             self.stats.solver_failures += 1;
             if status != QpStatus::Infeasible {
@@ -827,6 +842,7 @@ impl Rtmpc {
                     self.stats.oracle_rescues += 1;
                     x0 = Some(oracle.x[0]);
                     plan_u.extend_from_slice(&oracle.u);
+                    plan_x.extend_from_slice(&oracle.x);
                 }
             }
         }
@@ -835,9 +851,11 @@ impl Rtmpc {
             Some(x0) => {
                 if let Some(old) = self.plan.take() {
                     self.spare_u = old.u;
+                    self.spare_x = old.x;
                 }
                 self.plan = Some(Plan {
                     u: plan_u,
+                    x: plan_x,
                     x_nom: x0,
                     age: 0,
                     design,
@@ -849,6 +867,7 @@ impl Rtmpc {
             }
             None => {
                 self.spare_u = plan_u;
+                self.spare_x = plan_x;
                 false
             }
         }

@@ -1,6 +1,6 @@
 //! The RTMPC expert: our solvers against Clarabel on closed-loop QPs (the per-axis active set
 //! and the coupled Riccati IPM), the tightened sets over the test range, an infeasible start,
-//! and closed-loop tracking.
+//! closed-loop tracking, and the plan's nominal states.
 #![allow(non_snake_case)]
 
 use sama_control::oracle::solve_clarabel;
@@ -11,7 +11,7 @@ use sama_control::{
 use sama_sim::process::{seeded_rng, uniform};
 use sama_sim::{
     run_episode, Access, Controller, EnvParams, Environment, EpisodeConfig, Observation,
-    RotorThrusts, Scenario, Trajectory, Vehicle,
+    RigidBodyState, RotorThrusts, Scenario, State, Trajectory, Vehicle,
 };
 
 /// Nominal parameters with the paper's 6 N wind where p_x ≤ 0 (no random process).
@@ -441,4 +441,43 @@ fn another_planning_step_tracks_the_heart_as_the_default_does() {
             "{dt_plan_s} s: {other} m against {default} m"
         );
     }
+}
+
+/// The plan's nominal states, which plan-stage labels sample (docs/learning.md, session 36):
+/// x̌₀* is the tube's centre, x̌₁* = A x̌₀* + B ǔ₀* + c of the QP solved, the plan ends at
+/// x̌_N*, and it has gone toward the reference by then.
+#[test]
+fn plan_states_follow_the_qp_s_model() {
+    let vehicle = Vehicle::hexacopter();
+    let cfg = RtmpcConfig::default();
+    let heart = Trajectory::heart();
+    let t = 3.0;
+    // at rest with heading 0 (the heading frame is the world's), 0.2 m off the reference
+    let p_ref = heart.sample(t).position_world;
+    let x = RigidBodyState::at_rest(p_ref + nalgebra::Vector3::new(0.2, 0.0, 0.0)).to_state();
+    let e = vehicle.nominal_params();
+    let mut expert = Expert::new(&vehicle, &cfg);
+    expert.act(&Observation {
+        t,
+        state: &x,
+        reference: &heart.window(t),
+        privileged: Some(&e),
+    });
+    let tube = expert.core().fresh_tube().expect("a fresh solve");
+    let qp = expert.core().last_qp();
+    let (x0, u0) = tube.sample(&State::zeros());
+    assert_eq!(tube.plan_state(0), Some(x0));
+    let x1 = qp.A * x0 + qp.B * u0 + qp.c;
+    let d = (tube.plan_state(1).expect("stage 1") - x1).norm();
+    assert!(d < 1e-6, "x̌₁* off the QP's model by {d}");
+    assert_eq!(tube.plan_state(cfg.horizon + 1), None);
+    let x_n = tube.plan_state(cfg.horizon).expect("stage N");
+    let t_n = t + cfg.horizon as f64 * cfg.dt_plan_s;
+    let off = |s: &State, tt: f64| (s.fixed_rows::<3>(0) - heart.sample(tt).position_world).norm();
+    assert!(
+        off(&x_n, t_n) < 0.5 * off(&x0, t),
+        "the plan did not go toward the reference: {} m at N, {} m at 0",
+        off(&x_n, t_n),
+        off(&x0, t)
+    );
 }

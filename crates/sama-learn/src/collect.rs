@@ -12,6 +12,13 @@
 //! closed loop does not pair with it (a large force at a tilt that the trajectory, not the
 //! force, asked for; docs/learning.md).
 //!
+//! With plan-stage labels (our addition, `[phase1] plan_stages`) each labelled step also adds
+//! the nominal states x̌_k* of the expert's fresh plan at the stages k given, each labelled by a
+//! fresh expert at that state, with the reference window of t + k·dt_plan and the same e. The
+//! plan holds e constant, so x̌_k* is where the vehicle would settle under e: states that the
+//! closed loop in `train`, where some entry of e switches every 0.15 s, rarely reaches
+//! (docs/learning.md, session 36).
+//!
 //! Demonstrations run in parallel (rayon); each has its own seeds, so the parallel result
 //! equals the serial one.
 
@@ -51,7 +58,7 @@ pub struct CollectSetup<'a> {
 
 /// One demonstration to collect.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Demo {
+pub struct Demo<'a> {
     /// Seed of its environment realization and of its tube samples.
     pub seed: u64,
     /// β = 1 (the expert flies) or β = 0 (the student flies).
@@ -61,6 +68,9 @@ pub struct Demo {
     /// Counterfactual labels per labelled step: the expert at the same state and reference
     /// with e′ drawn from the scenario's base ranges (0: none).
     pub n_relabel: usize,
+    /// Stages k of the expert's fresh plan whose nominal states x̌_k* are labelled too, by a
+    /// fresh expert at t + k·dt_plan under the same e (empty: none).
+    pub plan_stages: &'a [usize],
 }
 
 /// What a demonstration gave.
@@ -73,13 +83,13 @@ pub struct DemoResult {
     /// Labelled steps.
     pub labels: usize,
     /// Labelled steps whose expert call fell back (no fresh tube, so no augmentation there),
-    /// and counterfactual labels left out because their expert call fell back.
+    /// and counterfactual and plan-stage labels left out because their expert call fell back.
     pub fallback_labels: usize,
 }
 
 /// The labelling controller: flies the expert or the student and records the expert's labels.
 /// It is privileged because the expert is; the student sees e only if it is privileged itself.
-struct Labeler {
+struct Labeler<'a> {
     expert: Expert,
     student: Option<PolicyController>,
     label_every: usize,
@@ -91,6 +101,18 @@ struct Labeler {
     fallback_labels: usize,
     vehicle: Vehicle,
     relabel: Option<Relabeler>,
+    plan: Option<PlanLabeler<'a>>,
+}
+
+/// The expert asked at the nominal states of its own fresh plan.
+struct PlanLabeler<'a> {
+    stages: &'a [usize],
+    /// A fresh expert per label, as for the counterfactual labels.
+    expert: Expert,
+    trajectory: &'a Trajectory,
+    dt_plan_s: f64,
+    /// The stages' states of the current label (no allocation per label).
+    states: Vec<(usize, State)>,
 }
 
 /// The expert asked at a labelled state under other parameter vectors.
@@ -114,7 +136,7 @@ impl Relabeler {
     }
 }
 
-impl Controller for Labeler {
+impl Controller for Labeler<'_> {
     fn name(&self) -> &str {
         "dagger-labeler"
     }
@@ -153,6 +175,33 @@ impl Controller for Labeler {
                         }
                     }
                     None => self.fallback_labels += 1,
+                }
+            }
+            if let Some(pl) = &mut self.plan {
+                pl.states.clear();
+                if let Some(tube) = self.expert.core().fresh_tube() {
+                    pl.states.extend(
+                        pl.stages
+                            .iter()
+                            .filter_map(|&k| tube.plan_state(k).map(|x| (k, x))),
+                    );
+                }
+                for &(k, x) in &pl.states {
+                    let t = obs.t + k as f64 * pl.dt_plan_s;
+                    let window = pl.trajectory.window(t);
+                    pl.expert.reset();
+                    let a = pl.expert.act(&Observation {
+                        t,
+                        state: &x,
+                        reference: &window,
+                        privileged: Some(e),
+                    });
+                    if pl.expert.core().fresh_tube().is_none() {
+                        self.fallback_labels += 1;
+                        continue;
+                    }
+                    self.data.push_context(&window, e);
+                    self.data.push_sample(&x, &self.vehicle.clip(a));
                 }
             }
             if let Some(r) = &mut self.relabel {
@@ -220,6 +269,13 @@ pub fn collect_demo(
             expert: Expert::new(vehicle, setup.expert),
             ranges: setup.scenario.base_ranges(vehicle).as_array(),
             rng: seeded_rng(demo.seed, 0x7265_6c62), // "relb"
+        }),
+        plan: (!demo.plan_stages.is_empty()).then(|| PlanLabeler {
+            stages: demo.plan_stages,
+            expert: Expert::new(vehicle, setup.expert),
+            trajectory: setup.trajectory,
+            dt_plan_s: setup.expert.dt_plan_s,
+            states: Vec::with_capacity(demo.plan_stages.len()),
         }),
     };
     let config = EpisodeConfig {

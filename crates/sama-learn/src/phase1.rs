@@ -163,6 +163,14 @@ pub struct Phase1Config {
         skip_serializing_if = "Latent::is_learned"
     )]
     pub latent: Latent,
+    /// Plan-stage labels (our addition, session 36; empty, the default, is the paper's method):
+    /// at every labelled step of every demonstration, the nominal states x̌_k* of the expert's
+    /// fresh plan at these stages k (1…N, increasing; k·dt_plan ahead) are labelled too, each by
+    /// a fresh expert at the reference window of t + k·dt_plan under the same e
+    /// ([`crate::collect`]). Written only when not empty, so that the configs and results of
+    /// runs without it stay byte for byte what they were.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub plan_stages: Vec<usize>,
 }
 
 impl Default for Phase1Config {
@@ -182,6 +190,7 @@ impl Default for Phase1Config {
             obs_floor_fraction: 0.1,
             relabels_per_label: 0,
             latent: Latent::Learned,
+            plan_stages: Vec::new(),
         }
     }
 }
@@ -549,6 +558,7 @@ pub fn run_phase1(
                 expert_flies: true,
                 n_augment: method.n_augment(0),
                 n_relabel,
+                plan_stages: &cfg.plan_stages,
             }]
         } else {
             (0..cfg.demos_per_iteration)
@@ -557,6 +567,7 @@ pub fn run_phase1(
                     expert_flies: false,
                     n_augment: method.n_augment(it),
                     n_relabel,
+                    plan_stages: &cfg.plan_stages,
                 })
                 .collect()
         };

@@ -127,6 +127,18 @@ impl TrainConfig {
             .map_err(|e| e.in_section("expert"))?;
         self.phase1.validate(file)?;
         self.phase2.validate(file)?;
+        let stages = &self.phase1.plan_stages;
+        let n = self.expert.horizon;
+        if stages.iter().any(|&k| k == 0 || k > n) || stages.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase1.plan_stages",
+                format!(
+                    "must be increasing stages of the expert's plan in 1..={n} (expert.horizon), \
+                     got {stages:?}"
+                ),
+            ));
+        }
         // the action loss runs pi on phi's raw ẑ, whose horizontal force entries the
         // mass-force latent replaces in flight
         if self.phase1.latent != Latent::Learned && self.phase2.action_loss_weight > 0.0 {
@@ -660,6 +672,38 @@ mod tests {
         );
         assert!(naive.phase2.phi_skip);
         std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    /// The shipped training config (`configs/train/mass-force-plan.toml`) reads as the
+    /// defaults with its two keys set, and a run written with it reads back the same (the
+    /// keys that are written only when not the default are written); the default run's
+    /// config has neither key.
+    #[test]
+    fn the_shipped_training_config_reads_and_round_trips() {
+        let file = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/train/mass-force-plan.toml"
+        );
+        let text = std::fs::read_to_string(file).unwrap();
+        let c = TrainConfig::from_user_toml(&text, file).unwrap();
+        let mut expected = TrainConfig::defaults();
+        expected.phase1.latent = crate::weights::Latent::MassForce;
+        expected.phase1.plan_stages = vec![10, 20];
+        assert_eq!(c, expected);
+        let root = std::env::temp_dir().join(format!("sama-run-shipped-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let run = RunDir::create(&root, &c).unwrap();
+        assert_eq!(RunDir::open(&root).unwrap().1, c);
+        let written = std::fs::read_to_string(run.config_path()).unwrap();
+        assert!(written.contains("plan_stages = [10, 20]"), "{written}");
+        std::fs::remove_dir_all(&root).unwrap();
+        let default_root =
+            std::env::temp_dir().join(format!("sama-run-default-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&default_root);
+        let run = RunDir::create(&default_root, &TrainConfig::defaults()).unwrap();
+        let written = std::fs::read_to_string(run.config_path()).unwrap();
+        assert!(!written.contains("plan_stages") && !written.contains("latent"));
+        std::fs::remove_dir_all(&default_root).unwrap();
     }
 
     /// A Phase-2 checkpoint keeps the `pi-sensitivity` loss's M through `phase2.json`.

@@ -1,7 +1,8 @@
 //! Phase 1 at a small size: parallel collection equals serial, a run stopped mid-iteration
 //! and resumed ends with the same weights as one that was not (a resume whose method or latent
 //! is not the checkpoint's is refused), the tube labels follow the
-//! expert's ancillary law, and the counterfactual labels are a fresh expert's under e′.
+//! expert's ancillary law, the counterfactual labels are a fresh expert's under e′, and the
+//! plan-stage labels are a fresh expert's at the plan's nominal states.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -41,6 +42,7 @@ fn parallel_collection_equals_serial() {
             expert_flies: true,
             n_augment: 5,
             n_relabel: 0,
+            plan_stages: &[],
         })
         .collect();
     let parallel = collect_demos(&setup, &demos, None, &|| {});
@@ -68,6 +70,7 @@ fn counterfactual_labels_are_a_fresh_experts_action_under_another_e() {
         expert_flies: true,
         n_augment: 0,
         n_relabel: 2,
+        plan_stages: &[],
     };
     let plain = collect_demo(
         &setup,
@@ -128,6 +131,106 @@ fn counterfactual_labels_are_a_fresh_experts_action_under_another_e() {
             // e′ read back through f32
             assert!((*u as f64 - v).abs() < 1e-3, "{u} against {v}");
         }
+    }
+}
+
+/// `plan_stages`: each labelled step adds, per stage k, the nominal state x̌_k* of the
+/// expert's fresh plan with the reference window of t + k·dt_plan and the same e, labelled by a
+/// fresh expert there; the flight and the other samples are those without them.
+#[test]
+fn plan_stage_labels_are_a_fresh_experts_action_at_the_plan_s_states() {
+    let w = world();
+    let setup = w.setup();
+    let stages = [10, 20];
+    let demo = Demo {
+        seed: 3,
+        expert_flies: true,
+        n_augment: 0,
+        n_relabel: 0,
+        plan_stages: &stages,
+    };
+    let plain = collect_demo(
+        &setup,
+        &Demo {
+            plan_stages: &[],
+            ..demo
+        },
+        None,
+    );
+    let r = collect_demo(&setup, &demo, None);
+    assert_eq!(
+        r.summary, plain.summary,
+        "the plan stages changed the flight"
+    );
+    assert_eq!(r.labels, 200);
+    assert_eq!(r.fallback_labels, 0, "no fallback expected in `train`");
+    assert_eq!(r.data.len(), 3 * r.labels);
+    assert_eq!(r.data.contexts(), 3 * r.labels);
+    for k in [0, 57, 199] {
+        let i = 3 * k;
+        assert_eq!(r.data.action(i), plain.data.action(k));
+        for j in [i, i + 1, i + 2] {
+            assert_eq!(r.data.environment(j), plain.data.environment(k));
+        }
+    }
+    // the first label, recomputed: the expert at rest at t = 0 under the realization's e, the
+    // states of its plan at the two stages, and a fresh expert at each with the later window
+    let frame = sama_learn::features::RefFrame::Heading;
+    let p0 = w.trajectory.sample(0.0).position_world;
+    let x = RigidBodyState::at_rest(p0).to_state();
+    let e = sama_sim::Environment::new(&w.scenario, &w.vehicle, demo.seed).params_at(&p0);
+    let mut expert = Expert::new(&w.vehicle, &w.expert);
+    expert.act(&Observation {
+        t: 0.0,
+        state: &x,
+        reference: &w.trajectory.window(0.0),
+        privileged: Some(&e),
+    });
+    let tube = expert.core().fresh_tube().expect("a fresh solve");
+    assert_eq!(
+        tube.plan_state(0),
+        Some(tube.sample(&sama_sim::State::zeros()).0)
+    );
+    assert_eq!(tube.plan_state(w.expert.horizon + 1), None);
+    let mut expected = sama_learn::data::Dataset::new(w.vehicle.rotor_count());
+    for k in stages {
+        let xk = tube.plan_state(k).expect("inside the horizon");
+        assert_ne!(xk, x, "stage {k}: the plan's state is the vehicle's");
+        let t = k as f64 * w.expert.dt_plan_s;
+        let window = w.trajectory.window(t);
+        assert_ne!(
+            window,
+            w.trajectory.window(0.0),
+            "stage {k}: the same reference"
+        );
+        let a = Expert::new(&w.vehicle, &w.expert).act(&Observation {
+            t,
+            state: &xk,
+            reference: &window,
+            privileged: Some(&e),
+        });
+        expected.push_context(&window, &e);
+        expected.push_sample(&xk, &w.vehicle.clip(a));
+    }
+    let obs = |d: &sama_learn::data::Dataset, i: usize| {
+        let mut o = vec![0.0f32; sama_learn::features::N_OBS];
+        d.observation(i, frame, &mut o);
+        o
+    };
+    for j in 0..2 {
+        assert_eq!(
+            obs(&r.data, 1 + j),
+            obs(&expected, j),
+            "stage {}",
+            stages[j]
+        );
+        assert_eq!(
+            r.data.action(1 + j),
+            expected.action(j),
+            "stage {}",
+            stages[j]
+        );
+        assert_ne!(r.data.action(1 + j), r.data.action(0));
     }
 }
 
