@@ -111,8 +111,24 @@ struct PlanLabeler<'a> {
     expert: Expert,
     trajectory: &'a Trajectory,
     dt_plan_s: f64,
-    /// The stages' states of the current label (no allocation per label).
-    states: Vec<(usize, State)>,
+}
+
+/// Pushes the label of a fresh `expert` at `obs` (reset first: the solve at that state,
+/// reference and e alone) with its own context; false if that solve fell back (nothing pushed).
+fn push_fresh_label(
+    expert: &mut Expert,
+    obs: &Observation,
+    vehicle: &Vehicle,
+    data: &mut Dataset,
+) -> bool {
+    expert.reset();
+    let a = expert.act(obs);
+    if expert.core().fresh_tube().is_none() {
+        return false;
+    }
+    data.push_context(obs.reference, obs.privileged.expect("a label needs e"));
+    data.push_sample(obs.state, &vehicle.clip(a));
+    true
 }
 
 /// The expert asked at a labelled state under other parameter vectors.
@@ -177,48 +193,34 @@ impl Controller for Labeler<'_> {
                     None => self.fallback_labels += 1,
                 }
             }
-            if let Some(pl) = &mut self.plan {
-                pl.states.clear();
-                if let Some(tube) = self.expert.core().fresh_tube() {
-                    pl.states.extend(
-                        pl.stages
-                            .iter()
-                            .filter_map(|&k| tube.plan_state(k).map(|x| (k, x))),
-                    );
-                }
-                for &(k, x) in &pl.states {
+            if let (Some(pl), Some(tube)) = (&mut self.plan, self.expert.core().fresh_tube()) {
+                for &k in pl.stages {
+                    let Some(x) = tube.plan_state(k) else {
+                        continue;
+                    };
                     let t = obs.t + k as f64 * pl.dt_plan_s;
                     let window = pl.trajectory.window(t);
-                    pl.expert.reset();
-                    let a = pl.expert.act(&Observation {
+                    let o = Observation {
                         t,
                         state: &x,
                         reference: &window,
                         privileged: Some(e),
-                    });
-                    if pl.expert.core().fresh_tube().is_none() {
+                    };
+                    if !push_fresh_label(&mut pl.expert, &o, &self.vehicle, &mut self.data) {
                         self.fallback_labels += 1;
-                        continue;
                     }
-                    self.data.push_context(&window, e);
-                    self.data.push_sample(&x, &self.vehicle.clip(a));
                 }
             }
             if let Some(r) = &mut self.relabel {
                 for _ in 0..r.per_label {
                     let e2 = r.draw();
-                    r.expert.reset();
                     let o = Observation {
                         privileged: Some(&e2),
                         ..*obs
                     };
-                    let a = r.expert.act(&o);
-                    if r.expert.core().fresh_tube().is_none() {
+                    if !push_fresh_label(&mut r.expert, &o, &self.vehicle, &mut self.data) {
                         self.fallback_labels += 1;
-                        continue;
                     }
-                    self.data.push_context(obs.reference, &e2);
-                    self.data.push_sample(obs.state, &self.vehicle.clip(a));
                 }
             }
         }
@@ -275,7 +277,6 @@ pub fn collect_demo(
             expert: Expert::new(vehicle, setup.expert),
             trajectory: setup.trajectory,
             dt_plan_s: setup.expert.dt_plan_s,
-            states: Vec::with_capacity(demo.plan_stages.len()),
         }),
     };
     let config = EpisodeConfig {
