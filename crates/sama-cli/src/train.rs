@@ -257,8 +257,22 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let setup = world.setup(&config);
     let (scenario, trajectory) = (&world.scenario, &world.trajectory);
     let p1 = &config.phase1;
+    // our additions to the paper's Phase 1 that this run takes (by default or by the config)
+    let mut ours = Vec::new();
+    if !p1.latent().is_learned() {
+        ours.push(format!("latent {}", p1.latent().as_str()));
+    }
+    if !p1.plan_stages().is_empty() {
+        let k: Vec<String> = p1.plan_stages().iter().map(usize::to_string).collect();
+        ours.push(format!("plan stages {}", k.join(", ")));
+    }
+    let ours = if ours.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", ours.join("; "))
+    };
     say!(
-        "Phase 1: {} on {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
+        "Phase 1: {}{ours} on {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
         p1.method,
         trajectory.name(),
         scenario.name,

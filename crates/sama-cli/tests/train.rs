@@ -651,11 +651,11 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         ],
         &["config.toml", "phi_skip = false", "phi_skip = true"],
     );
-    // and another latent (a config without the key holds the paper's)
+    // and another latent (the run records its method's, the paper's for sama-25)
     let other_latent = with_config(
         "other-latent",
-        "relabels_per_label = 0",
-        "relabels_per_label = 0\nlatent = \"mass-force\"",
+        "latent = \"learned\"",
+        "latent = \"mass-force\"",
     );
     bad(
         &[

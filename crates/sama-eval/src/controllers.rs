@@ -154,10 +154,10 @@ fn policy_bytes(name: &str, run: Option<&Path>) -> Result<(Arc<[u8]>, String), E
                 config.phase1.ref_frame.as_str(),
                 w.ref_frame.as_str()
             ))
-        } else if w.latent != config.phase1.latent {
+        } else if w.latent != config.phase1.latent() {
             Some(format!(
                 "phase1.latent is `{}`, but {file} was trained with `{}`",
-                config.phase1.latent.as_str(),
+                config.phase1.latent().as_str(),
                 w.latent.as_str()
             ))
         } else {

@@ -83,10 +83,14 @@ impl ReproduceConfig {
                 Method::SamaFt,
             ],
             curve_seeds: 6,
+            // Fig. 3 compares the paper's Phase-1 methods: its latent and no plan stages for
+            // each of them (sama-100-ft's defaults in `sama train` are ours)
             curve_phase1: Phase1Config {
                 iterations: 5,
                 demos_per_iteration: 2,
                 eval_episodes: 10,
+                latent: Some(sama_learn::weights::Latent::Learned),
+                plan_stages: Some(Vec::new()),
                 ..d.phase1
             },
         }
@@ -145,6 +149,8 @@ impl ReproduceConfig {
             phase2: self.policy_phase2.clone(),
             ..TrainConfig::defaults()
         }
+        // as the run directory records it, so that a resumed run compares equal
+        .resolved()
     }
 
     /// Every step, in the order they run.
@@ -249,11 +255,17 @@ fn train_samples_per_s(n: f64) -> f64 {
 }
 
 fn phase1_cost_s(method: Method, p1: &Phase1Config) -> f64 {
+    let p1 = Phase1Config {
+        method,
+        ..p1.clone()
+    };
     let labels = 200.0;
-    let mut samples = labels * (1 + method.n_augment(0)) as f64;
+    // samples per labelled step: the label, its tube samples, its plan-stage labels
+    let per_label = |it: usize| (1 + method.n_augment(it) + p1.plan_stages().len()) as f64;
+    let mut samples = labels * per_label(0);
     let mut cost = p1.epochs_first as f64 * samples / train_samples_per_s(samples) + DEMO_S;
     for it in 1..=p1.iterations {
-        samples += p1.demos_per_iteration as f64 * labels * (1 + method.n_augment(it)) as f64;
+        samples += p1.demos_per_iteration as f64 * labels * per_label(it);
         cost += p1.epochs as f64 * samples / train_samples_per_s(samples)
             + p1.demos_per_iteration as f64 * DEMO_S / CORES;
     }

@@ -81,6 +81,23 @@ pub(crate) mod latent_serde {
     }
 }
 
+/// An optional `latent` (the method's default where the file leaves it out).
+pub(crate) mod latent_option_serde {
+    use sama_policy::Latent;
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(l: &Option<Latent>, s: S) -> Result<S::Ok, S::Error> {
+        match l {
+            Some(l) => super::latent_serde::serialize(l, s),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Latent>, D::Error> {
+        super::latent_serde::deserialize(d).map(Some)
+    }
+}
+
 /// Writes o = [x, x_ref] into `out` (length [`N_OBS`]).
 pub fn observation(x: &State, window: &RefWindow, frame: RefFrame, out: &mut [f32]) {
     let mut x32 = [0.0f32; N_STATE];

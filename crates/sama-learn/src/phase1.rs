@@ -74,6 +74,29 @@ impl Method {
     pub fn has_latent(&self) -> bool {
         *self != Method::Sa
     }
+
+    /// [`Phase1Config::latent`] where the config leaves it out: `mass-force` for sama-100-ft
+    /// (our default since session 37), `learned` for dagger and sama-N (the paper's) and for sa
+    /// (which has none).
+    pub fn default_latent(&self) -> Latent {
+        if *self == Method::SamaFt {
+            Latent::MassForce
+        } else {
+            Latent::Learned
+        }
+    }
+
+    /// [`Phase1Config::plan_stages`] where the config leaves it out: [10, 20] (0.4 and 0.8 s
+    /// ahead) for sama-100-ft (our default since session 37), none (the paper's method) for
+    /// the others. SA is not given them: without z its labels at the plan's states contradict
+    /// each other across e, and it trained worse with them (docs/learning.md, session 37).
+    pub fn default_plan_stages(&self) -> &'static [usize] {
+        if *self == Method::SamaFt {
+            &[10, 20]
+        } else {
+            &[]
+        }
+    }
 }
 
 impl fmt::Display for Method {
@@ -152,25 +175,24 @@ pub struct Phase1Config {
     /// e′ drawn from the training ranges ([`crate::collect`]). Methods with a latent only (SA
     /// cannot tell e′ from e).
     pub relabels_per_label: usize,
-    /// What z holds (our addition, session 33; `"learned"`, the default, is the paper's
-    /// z = mu(e)): `"mass-force"` puts e's normalized mass and external force in z's last four
-    /// entries, and the `sama` controller computes ẑ's horizontal force from the history
-    /// ([`sama_policy::Latent::MassForce`]). Methods with a latent only.
-    /// Written only when not the default, so that the configs and results of runs without it
-    /// stay byte for byte what they were.
+    /// What z holds (our addition, session 33): `"learned"` is the paper's z = mu(e);
+    /// `"mass-force"` puts e's normalized mass and external force in z's last four entries, and
+    /// the `sama` controller computes ẑ's horizontal force from the history
+    /// ([`sama_policy::Latent::MassForce`]). Methods with a latent only. None (left out of the
+    /// file): the method's default ([`Method::default_latent`], [`Phase1Config::latent`]).
     #[serde(
-        with = "crate::features::latent_serde",
-        skip_serializing_if = "Latent::is_learned"
+        with = "crate::features::latent_option_serde",
+        skip_serializing_if = "Option::is_none"
     )]
-    pub latent: Latent,
-    /// Plan-stage labels (our addition, session 36; empty, the default, is the paper's method):
-    /// at every labelled step of every demonstration, the nominal states x̌_k* of the expert's
-    /// fresh plan at these stages k (1…N, increasing; k·dt_plan ahead) are labelled too, each by
-    /// a fresh expert at the reference window of t + k·dt_plan under the same e
-    /// ([`crate::collect`]). Written only when not empty, so that the configs and results of
-    /// runs without it stay byte for byte what they were.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub plan_stages: Vec<usize>,
+    pub latent: Option<Latent>,
+    /// Plan-stage labels (our addition, session 36; empty is the paper's method): at every
+    /// labelled step of every demonstration, the nominal states x̌_k* of the expert's fresh plan
+    /// at these stages k (1…N, increasing; k·dt_plan ahead) are labelled too, each by a fresh
+    /// expert at the reference window of t + k·dt_plan under the same e ([`crate::collect`]).
+    /// None (left out of the file): the method's default ([`Method::default_plan_stages`],
+    /// [`Phase1Config::plan_stages`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_stages: Option<Vec<usize>>,
 }
 
 impl Default for Phase1Config {
@@ -189,13 +211,35 @@ impl Default for Phase1Config {
             mu_hidden: 128,
             obs_floor_fraction: 0.1,
             relabels_per_label: 0,
-            latent: Latent::Learned,
-            plan_stages: Vec::new(),
+            latent: None,
+            plan_stages: None,
         }
     }
 }
 
 impl Phase1Config {
+    /// What z holds: the config's, else the method's default.
+    pub fn latent(&self) -> Latent {
+        self.latent.unwrap_or_else(|| self.method.default_latent())
+    }
+
+    /// The plan stages: the config's, else the method's default.
+    pub fn plan_stages(&self) -> &[usize] {
+        self.plan_stages
+            .as_deref()
+            .unwrap_or_else(|| self.method.default_plan_stages())
+    }
+
+    /// Every method default made explicit (what a run directory's `config.toml` records, so
+    /// that it reads the same whatever the defaults of a later version).
+    pub fn resolved(&self) -> Phase1Config {
+        Phase1Config {
+            latent: Some(self.latent()),
+            plan_stages: Some(self.plan_stages().to_vec()),
+            ..self.clone()
+        }
+    }
+
     /// Checks the rules of every field; `file` names the config in the error.
     pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
         check_positive(
@@ -223,7 +267,7 @@ impl Phase1Config {
                 ));
             }
         }
-        if self.latent != Latent::Learned && !self.method.has_latent() {
+        if self.latent() != Latent::Learned && !self.method.has_latent() {
             return Err(sama_sim::ConfigError::invalid(
                 file,
                 "phase1.latent",
@@ -512,11 +556,11 @@ pub fn run_phase1(
                         rule,
                     });
                 }
-                if cp.weights.latent != cfg.latent {
+                if cp.weights.latent != cfg.latent() {
                     let rule = format!(
                         "phase1.latent: the checkpoint was trained with {}, the config asks for {}",
                         cp.weights.latent.as_str(),
-                        cfg.latent.as_str()
+                        cfg.latent().as_str()
                     );
                     return Err(LearnError::File {
                         file: "phase1 checkpoint".into(),
@@ -539,7 +583,7 @@ pub fn run_phase1(
                     &method.to_string(),
                     &mut rng,
                 );
-                w.latent = cfg.latent;
+                w.latent = cfg.latent();
                 let t = Trainer::new(&w, cfg.learning_rate);
                 (w, t, Dataset::new(n_act), Vec::new(), 0)
             }
@@ -558,7 +602,7 @@ pub fn run_phase1(
                 expert_flies: true,
                 n_augment: method.n_augment(0),
                 n_relabel,
-                plan_stages: &cfg.plan_stages,
+                plan_stages: cfg.plan_stages(),
             }]
         } else {
             (0..cfg.demos_per_iteration)
@@ -567,7 +611,7 @@ pub fn run_phase1(
                     expert_flies: false,
                     n_augment: method.n_augment(it),
                     n_relabel,
-                    plan_stages: &cfg.plan_stages,
+                    plan_stages: cfg.plan_stages(),
                 })
                 .collect()
         };

@@ -60,8 +60,18 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The config with every method default made explicit ([`Phase1Config::resolved`]), as a
+    /// run directory records it.
+    pub fn resolved(&self) -> Self {
+        TrainConfig {
+            phase1: self.phase1.resolved(),
+            ..self.clone()
+        }
+    }
+
     /// The defaults: heart, the `train` scenario, the hexacopter, the built-in expert, and
-    /// sama-100-ft as the paper trains it.
+    /// sama-100-ft with its defaults (the paper's, and our additions that docs/learning.md and
+    /// docs/adaptation.md give).
     pub fn defaults() -> Self {
         TrainConfig {
             format: RUN_FORMAT,
@@ -127,7 +137,7 @@ impl TrainConfig {
             .map_err(|e| e.in_section("expert"))?;
         self.phase1.validate(file)?;
         self.phase2.validate(file)?;
-        let stages = &self.phase1.plan_stages;
+        let stages = self.phase1.plan_stages();
         let n = self.expert.horizon;
         if stages.iter().any(|&k| k == 0 || k > n) || stages.windows(2).any(|w| w[0] >= w[1]) {
             return Err(sama_sim::ConfigError::invalid(
@@ -141,7 +151,7 @@ impl TrainConfig {
         }
         // the action loss runs pi on phi's raw ẑ, whose horizontal force entries the
         // mass-force latent replaces in flight
-        if self.phase1.latent != Latent::Learned && self.phase2.action_loss_weight > 0.0 {
+        if self.phase1.latent() != Latent::Learned && self.phase2.action_loss_weight > 0.0 {
             return Err(sama_sim::ConfigError::invalid(
                 file,
                 "phase2.action_loss_weight",
@@ -222,8 +232,8 @@ impl RunDir {
         }
         std::fs::create_dir_all(run.checkpoint_dir())
             .map_err(|e| file_err(root, format!("cannot create the run directory: {e}")))?;
-        let text =
-            toml::to_string(config).map_err(|e| file_err(&run.config_path(), e.to_string()))?;
+        let text = toml::to_string(&config.resolved())
+            .map_err(|e| file_err(&run.config_path(), e.to_string()))?;
         write(&run.config_path(), text.as_bytes())?;
         Ok(run)
     }
@@ -256,8 +266,9 @@ impl RunDir {
             ));
         }
         let mut config: TrainConfig = parse_toml(&text, &file)?;
-        let lacks = phase2_keys_lacking(
+        let lacks = keys_lacking(
             &text,
+            "phase2",
             [
                 "learning_rate_final",
                 "loss",
@@ -280,6 +291,15 @@ impl RunDir {
         }
         if lacks[4] {
             config.phase2.phi_skip = false;
+        }
+        // before session 37 the paper's latent and no plan stages were the default, and
+        // written only when not
+        let lacks = keys_lacking(&text, "phase1", ["latent", "plan_stages"]);
+        if lacks[0] {
+            config.phase1.latent = Some(Latent::Learned);
+        }
+        if lacks[1] {
+            config.phase1.plan_stages = Some(Vec::new());
         }
         config.validate(&file)?;
         Ok((run, config))
@@ -607,15 +627,17 @@ impl Phase2Store for RunDir {
 /// A run's own `config.toml` is fully resolved, so a `[phase2]` without a key was written
 /// before that key had a default other than what the run was trained with: without
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
-/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi. It is
-/// read so, and a resumed run goes on as it began. One parse for all `keys`.
-fn phase2_keys_lacking<const N: usize>(text: &str, keys: [&str; N]) -> [bool; N] {
+/// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi; a
+/// `[phase1]` without `latent` or `plan_stages` (before session 37) the paper's latent and no
+/// plan stages. It is read so, and a resumed run goes on as it began. One parse for all `keys`
+/// of `section`.
+fn keys_lacking<const N: usize>(text: &str, section: &str, keys: [&str; N]) -> [bool; N] {
     let table = text.parse::<toml::Table>().ok();
-    let p2 = table
+    let t = table
         .as_ref()
-        .and_then(|t| t.get("phase2"))
+        .and_then(|t| t.get(section))
         .and_then(|v| v.as_table());
-    keys.map(|key| p2.is_some_and(|p2| !p2.contains_key(key)))
+    keys.map(|key| t.is_some_and(|t| !t.contains_key(key)))
 }
 
 #[cfg(test)]
@@ -624,13 +646,14 @@ mod tests {
     use crate::run::TrainConfig;
 
     /// A run's `config.toml` from before the falling rate, the weighted loss, the fine-tuning
-    /// of pi and the setting of phi's rows reads as the constant rate, the MSE, the frozen pi
-    /// and the pairs it was trained with; one written now reads as written.
+    /// of pi, the setting of phi's rows and the methods' Phase-1 defaults reads as the constant
+    /// rate, the MSE, the frozen pi, the pairs, the paper's latent and no plan stages it was
+    /// trained with; one written now reads as written.
     #[test]
     fn a_run_config_without_newer_keys_reads_as_it_was_trained() {
         let root = std::env::temp_dir().join(format!("sama-run-rate-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
-        let now = TrainConfig::defaults();
+        let now = TrainConfig::defaults().resolved();
         let run = RunDir::create(&root, &now).unwrap();
         assert_eq!(RunDir::open(&root).unwrap().1, now);
         let text = std::fs::read_to_string(run.config_path()).unwrap();
@@ -643,6 +666,8 @@ mod tests {
                     "finetune_iterations",
                     "phi_input",
                     "phi_skip",
+                    "latent",
+                    "plan_stages",
                 ]
                 .iter()
                 .any(|k| l.starts_with(k))
@@ -660,7 +685,16 @@ mod tests {
         assert_eq!(read.phase2.finetune_iterations, 0);
         assert_eq!(read.phase2.phi_input, crate::weights::PhiInput::Pairs);
         assert!(!read.phase2.phi_skip);
-        assert_eq!(read.phase1, now.phase1);
+        assert_eq!(read.phase1.latent, Some(crate::weights::Latent::Learned));
+        assert_eq!(read.phase1.plan_stages, Some(Vec::new()));
+        assert_eq!(
+            crate::phase1::Phase1Config {
+                latent: now.phase1.latent,
+                plan_stages: now.phase1.plan_stages.clone(),
+                ..read.phase1
+            },
+            now.phase1
+        );
         // straight through serde, the same file would take the new defaults
         let naive: TrainConfig = toml::from_str(&old).unwrap();
         assert_eq!(naive.phase2.learning_rate_final, Some(1e-4));
@@ -674,36 +708,60 @@ mod tests {
         std::fs::remove_dir_all(&root).unwrap();
     }
 
-    /// The shipped training config (`configs/train/mass-force-plan.toml`) reads as the
-    /// defaults with its two keys set, and a run written with it reads back the same (the
-    /// keys that are written only when not the default are written); the default run's
-    /// config has neither key.
+    /// The methods' defaults: sama-100-ft takes the mass-force latent and the plan stages, the
+    /// other methods neither; a run's `config.toml` records them, so it reads back the same;
+    /// `configs/train/paper.toml` turns both off.
     #[test]
-    fn the_shipped_training_config_reads_and_round_trips() {
+    fn the_method_defaults_are_recorded_and_the_paper_config_turns_them_off() {
+        use crate::phase1::Method;
+        use crate::weights::Latent;
+        let d = TrainConfig::defaults();
+        assert_eq!(
+            (d.phase1.latent(), d.phase1.plan_stages()),
+            (Latent::MassForce, &[10, 20][..])
+        );
+        for (method, latent, stages) in [
+            (Method::Sa, Latent::Learned, &[][..]),
+            (Method::Dagger, Latent::Learned, &[][..]),
+            (Method::Sama(50), Latent::Learned, &[][..]),
+        ] {
+            let mut c = d.clone();
+            c.phase1.method = method;
+            assert_eq!(
+                (c.phase1.latent(), c.phase1.plan_stages()),
+                (latent, stages)
+            );
+            c.validate("defaults").unwrap();
+        }
+        let root = std::env::temp_dir().join(format!("sama-run-default-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let run = RunDir::create(&root, &d).unwrap();
+        let written = std::fs::read_to_string(run.config_path()).unwrap();
+        assert!(
+            written.contains("latent = \"mass-force\"")
+                && written.contains("plan_stages = [10, 20]"),
+            "{written}"
+        );
+        assert_eq!(RunDir::open(&root).unwrap().1, d.resolved());
+        std::fs::remove_dir_all(&root).unwrap();
+
         let file = concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../configs/train/mass-force-plan.toml"
+            "/../../configs/train/paper.toml"
         );
         let text = std::fs::read_to_string(file).unwrap();
         let c = TrainConfig::from_user_toml(&text, file).unwrap();
         let mut expected = TrainConfig::defaults();
-        expected.phase1.latent = crate::weights::Latent::MassForce;
-        expected.phase1.plan_stages = vec![10, 20];
+        expected.phase1.latent = Some(Latent::Learned);
+        expected.phase1.plan_stages = Some(Vec::new());
         assert_eq!(c, expected);
-        let root = std::env::temp_dir().join(format!("sama-run-shipped-{}", std::process::id()));
+        let root = std::env::temp_dir().join(format!("sama-run-paper-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         let run = RunDir::create(&root, &c).unwrap();
         assert_eq!(RunDir::open(&root).unwrap().1, c);
         let written = std::fs::read_to_string(run.config_path()).unwrap();
-        assert!(written.contains("plan_stages = [10, 20]"), "{written}");
+        assert!(written.contains("plan_stages = []"), "{written}");
         std::fs::remove_dir_all(&root).unwrap();
-        let default_root =
-            std::env::temp_dir().join(format!("sama-run-default-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&default_root);
-        let run = RunDir::create(&default_root, &TrainConfig::defaults()).unwrap();
-        let written = std::fs::read_to_string(run.config_path()).unwrap();
-        assert!(!written.contains("plan_stages") && !written.contains("latent"));
-        std::fs::remove_dir_all(&default_root).unwrap();
     }
 
     /// A Phase-2 checkpoint keeps the `pi-sensitivity` loss's M through `phase2.json`.

@@ -318,7 +318,7 @@ fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
     );
     // a config that is not the checkpoint's is refused, naming the field, and leaves it alone
     let other_latent = Phase1Config {
-        latent: Latent::MassForce,
+        latent: Some(Latent::Learned),
         ..cfg.clone()
     };
     let other_method = Phase1Config {
