@@ -67,34 +67,21 @@ pub(crate) mod phi_input_serde {
     }
 }
 
-/// `latent` in config files: `"learned"` or `"mass-force"` ([`sama_policy::Latent`]).
+/// `latent` in config files: `"learned"` or `"mass-force"` ([`sama_policy::Latent`]); left out,
+/// None (the method's default).
 pub(crate) mod latent_serde {
-    use sama_policy::Latent;
-    use serde::{Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(l: &Latent, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(l.as_str())
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Latent, D::Error> {
-        super::deserialize_named(d, Latent::parse, "latent", Latent::NAMES)
-    }
-}
-
-/// An optional `latent` (the method's default where the file leaves it out).
-pub(crate) mod latent_option_serde {
     use sama_policy::Latent;
     use serde::{Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(l: &Option<Latent>, s: S) -> Result<S::Ok, S::Error> {
         match l {
-            Some(l) => super::latent_serde::serialize(l, s),
+            Some(l) => s.serialize_str(l.as_str()),
             None => s.serialize_none(),
         }
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Latent>, D::Error> {
-        super::latent_serde::deserialize(d).map(Some)
+        super::deserialize_named(d, Latent::parse, "latent", Latent::NAMES).map(Some)
     }
 }
 

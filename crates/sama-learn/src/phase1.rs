@@ -181,7 +181,7 @@ pub struct Phase1Config {
     /// ([`sama_policy::Latent::MassForce`]). Methods with a latent only. None (left out of the
     /// file): the method's default ([`Method::default_latent`], [`Phase1Config::latent`]).
     #[serde(
-        with = "crate::features::latent_option_serde",
+        with = "crate::features::latent_serde",
         skip_serializing_if = "Option::is_none"
     )]
     pub latent: Option<Latent>,
