@@ -648,7 +648,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         let start = Instant::now();
         let (row, episodes) = sama_eval::evaluate_episodes(name, proto, &setup, &seeds)?;
         say!(
-            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{} over {} ({:.1} s)",
+            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{}{} over {} ({:.1} s)",
             row.summary.ape_mean_m,
             row.summary.ape_std_m,
             100.0 * row.summary.robustness,
@@ -657,6 +657,7 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
             } else {
                 format!(", R² of ẑ {r:.3}")
             }),
+            row.summary.diverged_note(),
             count(args.episodes, "episode"),
             start.elapsed().as_secs_f64()
         );

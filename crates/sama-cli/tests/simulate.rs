@@ -226,7 +226,8 @@ fn a_user_csv_trajectory_and_a_quadrotor_fly() {
 }
 
 /// `sama eval` names the realizations that were not robust, and they are the ones that
-/// `sama simulate --seed k` flies as not robust, with the same status, APE and violation steps.
+/// `sama simulate --seed k` flies as not robust, with the same status, APE and violation steps;
+/// its APE line counts the episodes that diverged.
 #[test]
 fn eval_names_the_episodes_that_were_not_robust() {
     let dir = scratch("eval-not-robust");
@@ -278,6 +279,11 @@ fn eval_names_the_episodes_that_were_not_robust() {
         let share = 1.0 - expected.len() as f64 / episodes as f64;
         assert!((robust - share).abs() < 1e-12, "{robust} against {share}");
         assert!(table.contains("not robust: seed "), "{table}");
+        // the APE line says how many episodes diverged, whose APE covers only the steps flown
+        let diverged = episodes as u64 - ev["results"][0]["completed"].as_u64().unwrap();
+        let note = format!("{diverged} of {episodes} diverged (APE over the steps flown)");
+        assert_eq!(table.contains(&note), diverged > 0, "{table}");
+        assert_eq!(table.contains(" diverged (APE"), diverged > 0, "{table}");
         if scenario == "test" {
             assert!(table.contains("steps outside X"), "{table}");
         } else {

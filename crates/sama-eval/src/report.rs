@@ -536,6 +536,31 @@ fn markdown(f: &ResultsFile, timing: &Timing, total_s: f64, figs: &[(&str, Strin
             );
         }
     }
+    for col in &r.table2 {
+        let diverged: Vec<String> = col
+            .rows
+            .iter()
+            .filter(|x| x.summary.diverged() > 0)
+            .map(|x| {
+                format!(
+                    "{} {} of {}",
+                    label_of(&x.controller),
+                    x.summary.diverged(),
+                    x.summary.episodes
+                )
+            })
+            .collect();
+        if !diverged.is_empty() {
+            let _ = writeln!(
+                s,
+                "\nEpisodes that diverged on {} + {} (the APE of each is the mean over the steps it \
+                 flew, so the mean above understates their error): {}.",
+                col.trajectory,
+                col.scenario,
+                diverged.join(", ")
+            );
+        }
+    }
     let k = &f.checks;
     let _ = writeln!(
         s,

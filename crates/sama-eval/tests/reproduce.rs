@@ -125,6 +125,32 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
         );
     }
     assert!(report.contains("Over the expert's APE on heart + wind"));
+    // Table II names the episodes that diverged (their APE covers only the steps flown)
+    for col in results["table2"].as_array().unwrap() {
+        let line = format!(
+            "Episodes that diverged on {} + {}",
+            col["trajectory"].as_str().unwrap(),
+            col["scenario"].as_str().unwrap()
+        );
+        let diverged: Vec<(String, u64, u64)> = col["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                let n = r["episodes"].as_u64().unwrap();
+                let k = n - r["completed"].as_u64().unwrap();
+                (r["controller"].as_str().unwrap().to_string(), k, n)
+            })
+            .filter(|(_, k, _)| *k > 0)
+            .collect();
+        assert_eq!(report.contains(&line), !diverged.is_empty(), "{line}");
+        for (name, k, n) in diverged {
+            assert!(
+                report.contains(&format!(" {k} of {n}")),
+                "{name}: {k} of {n}"
+            );
+        }
+    }
     assert_eq!(results["table2"][0]["rows"].as_array().unwrap().len(), 5);
     // Fig. 3-4: every iteration of every curve run, judged in the test environment too
     let curves = results["curves"].as_array().unwrap();

@@ -346,6 +346,24 @@ impl EvalSummary {
                 .count(),
         }
     }
+
+    /// Episodes that diverged (did not complete). The APE of each is the mean over the steps
+    /// it flew, so a mean over episodes that holds them understates their error.
+    pub fn diverged(&self) -> usize {
+        self.episodes - self.completed
+    }
+
+    /// `", K of N diverged (APE over the steps flown)"` when any episode diverged, else empty:
+    /// what a table of APEs says beside the mean (`sama eval`, `sama reproduce`'s report).
+    pub fn diverged_note(&self) -> String {
+        match self.diverged() {
+            0 => String::new(),
+            k => format!(
+                ", {k} of {} diverged (APE over the steps flown)",
+                self.episodes
+            ),
+        }
+    }
 }
 
 /// Flies a fresh controller from `make` in realizations `seeds` of `scenario`, in parallel.
