@@ -381,7 +381,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         start.elapsed().as_secs_f64()
     );
     say!(
-        "final evaluation over {} realizations of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %",
+        "final evaluation over {} realizations of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %{}",
         eval.episodes,
         scenario.name,
         if adaptive {
@@ -391,15 +391,17 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         },
         eval.ape_mean_m,
         eval.ape_std_m,
-        100.0 * eval.robustness
+        100.0 * eval.robustness,
+        eval.diverged_note()
     );
     if let Some(s) = &eval_sama {
         say!(
-            "                 sama (ẑ from phi): APE {:.4} ± {:.4} m, robustness {:.0} %, R² of ẑ {:.3}",
+            "                 sama (ẑ from phi): APE {:.4} ± {:.4} m, robustness {:.0} %, R² of ẑ {:.3}{}",
             s.eval.ape_mean_m,
             s.eval.ape_std_m,
             100.0 * s.eval.robustness,
-            s.latent_r2
+            s.latent_r2,
+            s.eval.diverged_note()
         );
     }
     // the paper's test of the trajectory (Table II); a user trajectory under wind

@@ -350,11 +350,11 @@ impl EvalSummary {
     /// Episodes that diverged (did not complete). The APE of each is the mean over the steps
     /// it flew, so a mean over episodes that holds them understates their error.
     pub fn diverged(&self) -> usize {
-        self.episodes - self.completed
+        self.episodes.saturating_sub(self.completed)
     }
 
     /// `", K of N diverged (APE over the steps flown)"` when any episode diverged, else empty:
-    /// what a table of APEs says beside the mean (`sama eval`, `sama reproduce`'s report).
+    /// what a line of APEs says beside the mean (`sama eval`, `sama train`'s final evaluation).
     pub fn diverged_note(&self) -> String {
         match self.diverged() {
             0 => String::new(),
