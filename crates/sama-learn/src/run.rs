@@ -167,6 +167,9 @@ impl TrainConfig {
 #[derive(Debug, Clone)]
 pub struct RunDir {
     root: PathBuf,
+    /// The run's resolved config: each checkpoint records what of it shaped its iterations
+    /// ([`trained_with`]), and a resumed run whose `config.toml` says otherwise is refused.
+    config: TrainConfig,
 }
 
 fn file_err(path: &Path, rule: impl Into<String>) -> LearnError {
@@ -195,6 +198,10 @@ struct CheckpointIndex {
     weights: String,
     optimizer: String,
     data: String,
+    /// What the iterations so far were trained with ([`trained_with`]; absent in a run written
+    /// before session 42, which is resumed unchecked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    trained_with: Option<serde_json::Value>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -215,6 +222,73 @@ struct Phase2Index {
     /// Adam's state of the fine-tuning of pi (`finetune_optimizer = "carried"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pi_optimizer: Option<String>,
+    /// As [`CheckpointIndex::trained_with`], for Phase 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    trained_with: Option<serde_json::Value>,
+}
+
+/// What a checkpoint of Phase 1 (`phase2` false) or of Phase 2 records that its finished
+/// iterations were trained with: the run's resolved config less the keys that may change
+/// before `--resume` without mixing two trainings: the run format and version (checked on
+/// their own), every `eval_episodes` (evaluation only), the checkpoint's own phase's
+/// `iterations` (raised, the run goes on to the new last iteration; Phase 2's falling
+/// learning rate and its fine-tuning iterations then follow the new count from the next
+/// iteration on), and, for Phase 1, `[phase2]`, which Phase 1 does not read. Everything else
+/// (the seed, the expert, every other key of `[phase1]`, and for Phase 2 `[phase2]` and Phase
+/// 1's iteration count) must be as it was. The value goes through JSON text and back, as the
+/// index stores it, so that an unchanged config compares equal bit for bit.
+fn trained_with(config: &TrainConfig, phase2: bool) -> Result<serde_json::Value, String> {
+    let mut v = serde_json::to_value(config.resolved()).map_err(|e| e.to_string())?;
+    if let Some(top) = v.as_object_mut() {
+        top.remove("format");
+        top.remove("sama_version");
+        if let Some(p1) = top.get_mut("phase1").and_then(|p| p.as_object_mut()) {
+            p1.remove("eval_episodes");
+            if !phase2 {
+                p1.remove("iterations");
+            }
+        }
+        if !phase2 {
+            top.remove("phase2");
+        } else if let Some(p2) = top.get_mut("phase2").and_then(|p| p.as_object_mut()) {
+            p2.remove("eval_episodes");
+            p2.remove("iterations");
+        }
+    }
+    serde_json::from_str(&v.to_string()).map_err(|e| e.to_string())
+}
+
+/// The first key (dotted, in key order) at which `was` and `now` differ, with both values as
+/// JSON text (`nothing` for a key one of them lacks); arrays and scalars compare whole.
+fn first_difference(
+    was: &serde_json::Value,
+    now: &serde_json::Value,
+    path: &str,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    let show = |v: Option<&Value>| v.map_or("nothing".to_string(), Value::to_string);
+    match (was, now) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
+            for key in keys {
+                let at = if path.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{path}.{key}")
+                };
+                let found = match (a.get(key), b.get(key)) {
+                    (Some(x), Some(y)) => first_difference(x, y, &at),
+                    (x, y) => Some((at, show(x), show(y))),
+                };
+                if found.is_some() {
+                    return found;
+                }
+            }
+            None
+        }
+        _ if was == now => None,
+        _ => Some((path.to_string(), was.to_string(), now.to_string())),
+    }
 }
 
 impl RunDir {
@@ -223,6 +297,7 @@ impl RunDir {
     pub fn create(root: &Path, config: &TrainConfig) -> Result<Self, LearnError> {
         let run = RunDir {
             root: root.to_path_buf(),
+            config: config.resolved(),
         };
         if run.config_path().exists() {
             return Err(file_err(
@@ -232,7 +307,7 @@ impl RunDir {
         }
         std::fs::create_dir_all(run.checkpoint_dir())
             .map_err(|e| file_err(root, format!("cannot create the run directory: {e}")))?;
-        let text = toml::to_string(&config.resolved())
+        let text = toml::to_string(&run.config)
             .map_err(|e| file_err(&run.config_path(), e.to_string()))?;
         write(&run.config_path(), text.as_bytes())?;
         Ok(run)
@@ -240,10 +315,7 @@ impl RunDir {
 
     /// An existing run and its config; a directory of another format is refused.
     pub fn open(root: &Path) -> Result<(Self, TrainConfig), LearnError> {
-        let run = RunDir {
-            root: root.to_path_buf(),
-        };
-        let path = run.config_path();
+        let path = root.join("config.toml");
         if !path.exists() {
             return Err(file_err(&path, "not a run directory (no config.toml)"));
         }
@@ -302,7 +374,44 @@ impl RunDir {
             config.phase1.plan_stages = Some(Vec::new());
         }
         config.validate(&file)?;
+        let run = RunDir {
+            root: root.to_path_buf(),
+            config: config.clone(),
+        };
         Ok((run, config))
+    }
+
+    /// [`trained_with`] of this run's config, or the error that names the index.
+    fn trained_with(&self, index: &str, phase2: bool) -> Result<serde_json::Value, LearnError> {
+        trained_with(&self.config, phase2)
+            .map_err(|e| file_err(&self.checkpoint_dir().join(index), e))
+    }
+
+    /// Refuses to go on from checkpoint `index` if it records settings other than this run's
+    /// `config.toml` ([`trained_with`]): going on would mix two trainings in one run.
+    fn check_trained_with(
+        &self,
+        index: &str,
+        recorded: Option<&serde_json::Value>,
+        phase2: bool,
+    ) -> Result<(), LearnError> {
+        let Some(was) = recorded else {
+            return Ok(());
+        };
+        let now = self.trained_with(index, phase2)?;
+        match first_difference(was, &now, "") {
+            None => Ok(()),
+            Some((key, was, now)) => Err(file_err(
+                &self.checkpoint_dir().join(index),
+                format!(
+                    "field `{key}` of {}: the checkpoint's iterations were trained with {was}, \
+                     the config now says {now}; set it back to resume, or train afresh with \
+                     `sama train --config {} --out NEW_DIR`",
+                    self.config_path().display(),
+                    self.config_path().display()
+                ),
+            )),
+        }
     }
 
     /// The directory.
@@ -475,6 +584,12 @@ impl CheckpointStore for RunDir {
         let Some(index) = self.read_index::<CheckpointIndex>("phase1.json", |i| i.format)? else {
             return Ok(None);
         };
+        self.check_trained_with("phase1.json", index.trained_with.as_ref(), false)?;
+        // a run gone on to Phase 2 must not change what Phase 2 started from either (e.g.
+        // Phase 1's iteration count), checked before Phase 1 trains anything
+        if let Some(p2) = self.read_index::<Phase2Index>("phase2.json", |i| i.format)? {
+            self.check_trained_with("phase2.json", p2.trained_with.as_ref(), true)?;
+        }
         let weights = self.read_checkpoint_weights("phase1.json", &index.weights)?;
         let optimizer = self.read_optimizer("phase1.json", &index.optimizer)?;
         let dpath = self.checkpoint_file("phase1.json", &index.data)?;
@@ -499,6 +614,7 @@ impl CheckpointStore for RunDir {
             weights: format!("{stem}.safetensors"),
             optimizer: format!("{stem}.adam"),
             data: format!("{stem}.data"),
+            trained_with: Some(self.trained_with("phase1.json", false)?),
         };
         write(&dir.join(&index.weights), &c.weights.to_safetensors())?;
         write(&dir.join(&index.optimizer), &c.optimizer)?;
@@ -526,6 +642,7 @@ impl Phase2Store for RunDir {
         let Some(index) = self.read_index::<Phase2Index>("phase2.json", |i| i.format)? else {
             return Ok(None);
         };
+        self.check_trained_with("phase2.json", index.trained_with.as_ref(), true)?;
         let weights = self.read_checkpoint_weights("phase2.json", &index.weights)?;
         let optimizer = self.read_optimizer("phase2.json", &index.optimizer)?;
         if index.data.len() != index.iteration + 1 {
@@ -594,6 +711,7 @@ impl Phase2Store for RunDir {
             // iteration's intact
             labels: (!c.labels.data.is_empty()).then(|| format!("{stem}.labels")),
             pi_optimizer: c.pi_optimizer.as_ref().map(|_| format!("{stem}.pi-adam")),
+            trained_with: Some(self.trained_with("phase2.json", true)?),
         };
         if let Some(name) = &index.labels {
             write(&dir.join(name), &c.labels.to_bytes())?;
@@ -643,7 +761,49 @@ fn keys_lacking<const N: usize>(text: &str, section: &str, keys: [&str; N]) -> [
 #[cfg(test)]
 mod tests {
     use super::RunDir;
+    use crate::phase2::{Phase2Checkpoint, Phase2Store, Rollouts};
     use crate::run::TrainConfig;
+    use crate::weights::{Architecture, PhiWeights, PolicyWeights};
+
+    /// A small sama-100-ft policy (6 rotors, 8 latent entries) from `rng`.
+    fn small_policy(rng: &mut rand_chacha::ChaCha8Rng) -> PolicyWeights {
+        let arch = Architecture {
+            n_act: 6,
+            n_latent: 8,
+            pi_hidden: 16,
+            mu_hidden: 8,
+        };
+        PolicyWeights::init(
+            &arch,
+            crate::features::RefFrame::Heading,
+            "sama-100-ft",
+            rng,
+        )
+    }
+
+    /// A Phase-2 checkpoint of iteration 0: `weights` with a fresh phi, its Adam, no data.
+    fn phase2_checkpoint(
+        mut weights: PolicyWeights,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Phase2Checkpoint {
+        let phi = PhiWeights::init(18, 8, None, rng);
+        let optimizer = crate::net::PhiTrainer::new(&phi, 1e-3, None)
+            .unwrap()
+            .optimizer_bytes()
+            .unwrap();
+        weights.phi = Some(phi);
+        Phase2Checkpoint {
+            iteration: 0,
+            weights,
+            optimizer,
+            data: Rollouts::new(18),
+            new_from: 0,
+            metrics: Vec::new(),
+            metric: None,
+            labels: crate::finetune::Labels::new(6),
+            pi_optimizer: None,
+        }
+    }
 
     /// A run's `config.toml` from before the falling rate, the weighted loss, the fine-tuning
     /// of pi, the setting of phi's rows and the methods' Phase-1 defaults reads as the constant
@@ -767,37 +927,14 @@ mod tests {
     /// A Phase-2 checkpoint keeps the `pi-sensitivity` loss's M through `phase2.json`.
     #[test]
     fn a_phase2_checkpoint_keeps_its_metric() {
-        use crate::features::RefFrame;
-        use crate::phase2::{Phase2Checkpoint, Phase2Store, Rollouts};
-        use crate::weights::{Architecture, PhiWeights, PolicyWeights};
         let root = std::env::temp_dir().join(format!("sama-run-metric-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         let mut run = RunDir::create(&root, &TrainConfig::defaults()).unwrap();
         let mut rng = sama_sim::process::seeded_rng(0, 0);
-        let arch = Architecture {
-            n_act: 6,
-            n_latent: 8,
-            pi_hidden: 16,
-            mu_hidden: 8,
-        };
-        let mut weights = PolicyWeights::init(&arch, RefFrame::Heading, "sama-100-ft", &mut rng);
-        let phi = PhiWeights::init(18, 8, None, &mut rng);
-        let optimizer = crate::net::PhiTrainer::new(&phi, 1e-3, None)
-            .unwrap()
-            .optimizer_bytes()
-            .unwrap();
-        weights.phi = Some(phi);
         let metric: Vec<f32> = (0..64).map(|i| i as f32 / 7.0).collect();
         let mut cp = Phase2Checkpoint {
-            iteration: 0,
-            weights,
-            optimizer,
-            data: Rollouts::new(18),
-            new_from: 0,
-            metrics: Vec::new(),
             metric: Some(metric.clone()),
-            labels: crate::finetune::Labels::new(6),
-            pi_optimizer: None,
+            ..phase2_checkpoint(small_policy(&mut rng), &mut rng)
         };
         run.save_phase2(&cp).unwrap();
         assert_eq!(run.load_phase2().unwrap().unwrap().metric, Some(metric));
@@ -828,6 +965,97 @@ mod tests {
         let index = std::fs::read_to_string(run.checkpoint_dir().join("phase2.json")).unwrap();
         assert!(!index.contains("metric"), "{index}");
         assert_eq!(run.load_phase2().unwrap().unwrap().metric, None);
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    /// A checkpoint records what its iterations were trained with, and a run whose
+    /// `config.toml` was edited since is resumed only where that cannot mix two trainings:
+    /// raising the checkpoint's own phase's iterations and changing how many episodes evaluate
+    /// go on; any other key of Phase 1 (here the plan stages) stops Phase 1 and Phase 2, a key
+    /// of `[phase2]` or Phase 1's iteration count stops a run that has gone on to Phase 2, and
+    /// the error names the index, the field and both values.
+    #[test]
+    fn a_resumed_run_refuses_a_config_edited_since_its_checkpoint() {
+        use crate::phase1::{Checkpoint, CheckpointStore};
+        let root = std::env::temp_dir().join(format!("sama-run-edited-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let config = TrainConfig::defaults().resolved();
+        let mut run = RunDir::create(&root, &config).unwrap();
+        let mut rng = sama_sim::process::seeded_rng(0, 0);
+        let weights = small_policy(&mut rng);
+        let optimizer = crate::net::Trainer::new(&weights, 1e-3)
+            .optimizer_bytes()
+            .unwrap();
+        run.save(&Checkpoint {
+            iteration: 0,
+            weights: weights.clone(),
+            optimizer,
+            data: crate::data::Dataset::new(6),
+            metrics: Vec::new(),
+        })
+        .unwrap();
+        // `config.toml` rewritten with `edit` applied to the run's config, and the run opened
+        let reopen = |edit: &dyn Fn(&mut TrainConfig)| {
+            let mut c = config.clone();
+            edit(&mut c);
+            std::fs::write(root.join("config.toml"), toml::to_string(&c).unwrap()).unwrap();
+            RunDir::open(&root).unwrap().0
+        };
+        assert!(reopen(&|_| ()).load().unwrap().is_some());
+        let allowed = |c: &mut TrainConfig| {
+            c.phase1.iterations += 2;
+            c.phase1.eval_episodes += 1;
+            c.phase2.finetune_epochs += 1;
+        };
+        assert!(reopen(&allowed).load().unwrap().is_some());
+        let err = reopen(&|c| c.phase1.plan_stages = Some(vec![5]))
+            .load()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("phase1.json")
+                && err.contains("field `phase1.plan_stages`")
+                && err.contains("trained with [10,20]")
+                && err.contains("now says [5]"),
+            "{err}"
+        );
+        let err = reopen(&|c| c.expert.horizon += 1)
+            .load()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("field `expert.horizon`"), "{err}");
+
+        // Phase 2 under the run's own config
+        let mut run = reopen(&|_| ());
+        run.save_phase2(&phase2_checkpoint(weights, &mut rng))
+            .unwrap();
+        let mut run = reopen(&|c| {
+            c.phase2.iterations += 5;
+            c.phase2.eval_episodes += 1;
+        });
+        assert!(run.load().unwrap().is_some());
+        assert!(run.load_phase2().unwrap().is_some());
+        for (edit, field) in [
+            (
+                &(|c: &mut TrainConfig| c.phase2.finetune_epochs += 1) as &dyn Fn(&mut TrainConfig),
+                "phase2.finetune_epochs",
+            ),
+            (
+                &|c: &mut TrainConfig| c.phase1.iterations += 1,
+                "phase1.iterations",
+            ),
+        ] {
+            let mut run = reopen(edit);
+            for err in [
+                run.load().map(|_| ()).unwrap_err().to_string(),
+                run.load_phase2().map(|_| ()).unwrap_err().to_string(),
+            ] {
+                assert!(
+                    err.contains("phase2.json") && err.contains(&format!("field `{field}`")),
+                    "{err}"
+                );
+            }
+        }
         std::fs::remove_dir_all(&root).unwrap();
     }
 }
