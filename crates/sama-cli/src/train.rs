@@ -266,6 +266,12 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         let k: Vec<String> = p1.plan_stages().iter().map(usize::to_string).collect();
         ours.push(format!("plan stages {}", k.join(", ")));
     }
+    if p1.final_learning_rate() < p1.learning_rate {
+        ours.push(format!(
+            "the last iteration's rate falling to {:e}",
+            p1.final_learning_rate()
+        ));
+    }
     let ours = if ours.is_empty() {
         String::new()
     } else {

@@ -182,6 +182,11 @@ impl Trainer {
         }
     }
 
+    /// Sets Adam's learning rate for the next steps.
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// One Adam step on a minibatch (rows already normalized): returns the batch's MSE.
     pub fn step(&mut self, obs: Vec<f32>, env: Vec<f32>, act: Vec<f32>, rows: usize) -> f64 {
         let n_obs = obs.len() / rows;

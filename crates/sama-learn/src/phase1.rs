@@ -193,6 +193,13 @@ pub struct Phase1Config {
     /// [`Phase1Config::plan_stages`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plan_stages: Option<Vec<usize>>,
+    /// The rate the last iteration ends at (our addition, session 42; docs/learning.md): over
+    /// the last iteration's Adam steps the learning rate falls on a half cosine from
+    /// `learning_rate` to this ([`cosine_rate`]), so the final policy fits the aggregated
+    /// dataset more closely. None (left out of the file) or `learning_rate` itself: the
+    /// paper's constant rate, the default for every method.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_learning_rate: Option<f64>,
 }
 
 impl Default for Phase1Config {
@@ -213,6 +220,7 @@ impl Default for Phase1Config {
             relabels_per_label: 0,
             latent: None,
             plan_stages: None,
+            final_learning_rate: None,
         }
     }
 }
@@ -230,12 +238,18 @@ impl Phase1Config {
             .unwrap_or_else(|| self.method.default_plan_stages())
     }
 
+    /// The rate the last iteration ends at: the config's, else `learning_rate` (constant).
+    pub fn final_learning_rate(&self) -> f64 {
+        self.final_learning_rate.unwrap_or(self.learning_rate)
+    }
+
     /// Every method default made explicit (what a run directory's `config.toml` records, so
     /// that it reads the same whatever the defaults of a later version).
     pub fn resolved(&self) -> Phase1Config {
         Phase1Config {
             latent: Some(self.latent()),
             plan_stages: Some(self.plan_stages().to_vec()),
+            final_learning_rate: Some(self.final_learning_rate()),
             ..self.clone()
         }
     }
@@ -285,7 +299,12 @@ impl Phase1Config {
                 format!("must be in (0, 1], got {f}"),
             ));
         }
-        check_learning_rate(file, "phase1.learning_rate", self.learning_rate)
+        check_learning_rate(file, "phase1.learning_rate", self.learning_rate)?;
+        check_falling_rate(
+            file,
+            ("phase1.learning_rate", self.learning_rate),
+            ("phase1.final_learning_rate", self.final_learning_rate()),
+        )
     }
 
     /// The networks' widths for this config on a vehicle with `n_act` rotors.
@@ -320,6 +339,27 @@ pub(crate) fn check_positive(
         )),
         None => Ok(()),
     }
+}
+
+/// A rate that falls from `start` to `end` (each a field and its value): `end` must be a
+/// learning rate ([`check_learning_rate`]) of at most `start`.
+pub(crate) fn check_falling_rate(
+    file: &str,
+    (start_field, start): (&str, f64),
+    (end_field, end): (&str, f64),
+) -> Result<(), sama_sim::ConfigError> {
+    check_learning_rate(file, end_field, end)?;
+    if end > start {
+        return Err(sama_sim::ConfigError::invalid(
+            file,
+            end_field,
+            format!(
+                "the rate falls from {start_field} to this, so it must be at most that \
+                 ({start}), got {end}"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// A learning rate must be positive and finite.
@@ -736,7 +776,13 @@ fn train_epochs(
     let with_env = weights.mu.is_some();
     let stage = format!("iteration {iteration}: training");
     let stream = SHUFFLE_STREAM + ((iteration as u64) << 20);
-    run_epochs(
+    // the last iteration's rate falls to `final_learning_rate` over its steps (the steps of
+    // `run_epochs`: ceil(n / batch) per epoch)
+    let (lr, end) = (cfg.learning_rate, cfg.final_learning_rate());
+    let decay = iteration == cfg.iterations && end < lr;
+    let steps = epochs * data.len().div_ceil(cfg.batch_size.min(data.len().max(1)));
+    let mut k = 0;
+    let loss = run_epochs(
         data.len(),
         cfg.batch_size,
         epochs,
@@ -766,9 +812,23 @@ fn train_epochs(
             if !with_env {
                 env = vec![0.0; rows];
             }
+            if decay {
+                trainer.set_learning_rate(cosine_rate(lr, end, k, steps));
+                k += 1;
+            }
             trainer.step(obs, env, act, rows)
         },
-    )
+    );
+    trainer.set_learning_rate(lr);
+    loss
+}
+
+/// The rate of step `k` of `steps` on a half cosine from `start` (step 0) towards `end` (the
+/// step after the last): start (r + (1 − r) (1 + cos(π k / steps)) / 2), r = end / start.
+pub(crate) fn cosine_rate(start: f64, end: f64, k: usize, steps: usize) -> f64 {
+    let r = end / start;
+    let c = 0.5 * (1.0 + (std::f64::consts::PI * k as f64 / steps.max(1) as f64).cos());
+    start * (r + (1.0 - r) * c)
 }
 
 /// `epochs` epochs of minibatches of `batch` over `n` samples: each epoch shuffles the indices
@@ -834,5 +894,25 @@ impl CheckpointStore for MemoryStore {
     fn save(&mut self, checkpoint: &Checkpoint) -> Result<(), LearnError> {
         self.latest = Some(checkpoint.clone());
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cosine_rate;
+
+    /// The half cosine starts at the rate, falls every step, and ends one step short of `end`.
+    #[test]
+    fn the_cosine_rate_falls_from_start_to_end() {
+        let (start, end, steps) = (1e-3, 1e-5, 400);
+        assert_eq!(cosine_rate(start, end, 0, steps), start);
+        let rates: Vec<f64> = (0..=steps)
+            .map(|k| cosine_rate(start, end, k, steps))
+            .collect();
+        assert!(rates.windows(2).all(|w| w[1] < w[0]));
+        assert!((rates[steps] - end).abs() < 1e-15, "{}", rates[steps]);
+        assert!((rates[steps / 2] - (start + end) / 2.0).abs() < 1e-15);
+        // equal ends: the constant rate
+        assert!((0..steps).all(|k| cosine_rate(start, start, k, steps) == start));
     }
 }

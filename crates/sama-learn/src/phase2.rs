@@ -38,7 +38,9 @@ use crate::data::Dataset;
 use crate::features::{environment, N_ENV, N_OBS};
 use crate::finetune::{finetune_pi, Labels};
 use crate::net::{ActionBatch, PhiStepLoss, PhiTrainer, PHI_SPAN};
-use crate::phase1::{check_learning_rate, check_positive, IterationMetrics, LearnError, Progress};
+use crate::phase1::{
+    check_falling_rate, check_learning_rate, check_positive, IterationMetrics, LearnError, Progress,
+};
 use crate::policy::{latent_r2, state_f32, SamaController};
 use crate::weights::{PhiInput, PhiWeights, PolicyWeights};
 
@@ -185,18 +187,11 @@ impl Phase2Config {
         }
         check_learning_rate(file, "phase2.learning_rate", self.learning_rate)?;
         if let Some(lr) = self.learning_rate_final {
-            check_learning_rate(file, "phase2.learning_rate_final", lr)?;
-            if lr > self.learning_rate {
-                return Err(sama_sim::ConfigError::invalid(
-                    file,
-                    "phase2.learning_rate_final",
-                    format!(
-                        "the rate falls from phase2.learning_rate to this, so it must be at most \
-                         that ({}), got {lr}",
-                        self.learning_rate
-                    ),
-                ));
-            }
+            check_falling_rate(
+                file,
+                ("phase2.learning_rate", self.learning_rate),
+                ("phase2.learning_rate_final", lr),
+            )?;
         }
         if self.finetune_iterations > 0 {
             check_positive(file, &[("phase2.finetune_epochs", self.finetune_epochs)])?;

@@ -259,26 +259,26 @@ fn trained_with(config: &TrainConfig, phase2: bool) -> Result<serde_json::Value,
 }
 
 /// The first key (dotted, in key order) at which `was` and `now` differ, with both values as
-/// JSON text (`nothing` for a key one of them lacks); arrays and scalars compare whole.
+/// JSON text (`nothing` for a key `now` lacks); arrays and scalars compare whole. A key that
+/// `was` lacks is skipped: it came after the record was written, and a run's config reads it
+/// as what the run was trained with ([`RunDir::open`]).
 fn first_difference(
     was: &serde_json::Value,
     now: &serde_json::Value,
     path: &str,
 ) -> Option<(String, String, String)> {
     use serde_json::Value;
-    let show = |v: Option<&Value>| v.map_or("nothing".to_string(), Value::to_string);
     match (was, now) {
         (Value::Object(a), Value::Object(b)) => {
-            let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
-            for key in keys {
+            for (key, x) in a {
                 let at = if path.is_empty() {
                     key.clone()
                 } else {
                     format!("{path}.{key}")
                 };
-                let found = match (a.get(key), b.get(key)) {
-                    (Some(x), Some(y)) => first_difference(x, y, &at),
-                    (x, y) => Some((at, show(x), show(y))),
+                let found = match b.get(key) {
+                    Some(y) => first_difference(x, y, &at),
+                    None => Some((at, x.to_string(), "nothing".to_string())),
                 };
                 if found.is_some() {
                     return found;
@@ -365,13 +365,20 @@ impl RunDir {
             config.phase2.phi_skip = false;
         }
         // before session 37 the paper's latent and no plan stages were the default, and
-        // written only when not
-        let lacks = keys_lacking(&text, "phase1", ["latent", "plan_stages"]);
+        // written only when not; a run from before session 42 trained at a constant rate
+        let lacks = keys_lacking(
+            &text,
+            "phase1",
+            ["latent", "plan_stages", "final_learning_rate"],
+        );
         if lacks[0] {
             config.phase1.latent = Some(Latent::Learned);
         }
         if lacks[1] {
             config.phase1.plan_stages = Some(Vec::new());
+        }
+        if lacks[2] {
+            config.phase1.final_learning_rate = Some(config.phase1.learning_rate);
         }
         config.validate(&file)?;
         let run = RunDir {
@@ -747,7 +754,8 @@ impl Phase2Store for RunDir {
 /// `learning_rate_final` (before session 13) a constant rate, without `loss` (before session
 /// 16) the MSE, without `finetune_iterations` (before session 19) no fine-tuning of pi; a
 /// `[phase1]` without `latent` or `plan_stages` (before session 37) the paper's latent and no
-/// plan stages. It is read so, and a resumed run goes on as it began. One parse for all `keys`
+/// plan stages, without `final_learning_rate` (before session 42) the constant rate. It is
+/// read so, and a resumed run goes on as it began. One parse for all `keys`
 /// of `section`.
 fn keys_lacking<const N: usize>(text: &str, section: &str, keys: [&str; N]) -> [bool; N] {
     let table = text.parse::<toml::Table>().ok();
@@ -828,6 +836,7 @@ mod tests {
                     "phi_skip",
                     "latent",
                     "plan_stages",
+                    "final_learning_rate",
                 ]
                 .iter()
                 .any(|k| l.starts_with(k))
@@ -848,9 +857,14 @@ mod tests {
         assert_eq!(read.phase1.latent, Some(crate::weights::Latent::Learned));
         assert_eq!(read.phase1.plan_stages, Some(Vec::new()));
         assert_eq!(
+            read.phase1.final_learning_rate,
+            Some(now.phase1.learning_rate)
+        );
+        assert_eq!(
             crate::phase1::Phase1Config {
                 latent: now.phase1.latent,
                 plan_stages: now.phase1.plan_stages.clone(),
+                final_learning_rate: now.phase1.final_learning_rate,
                 ..read.phase1
             },
             now.phase1
@@ -899,7 +913,8 @@ mod tests {
         let written = std::fs::read_to_string(run.config_path()).unwrap();
         assert!(
             written.contains("latent = \"mass-force\"")
-                && written.contains("plan_stages = [10, 20]"),
+                && written.contains("plan_stages = [10, 20]")
+                && written.contains("final_learning_rate = 0.001"),
             "{written}"
         );
         assert_eq!(RunDir::open(&root).unwrap().1, d.resolved());
@@ -918,10 +933,27 @@ mod tests {
         let root = std::env::temp_dir().join(format!("sama-run-paper-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         let run = RunDir::create(&root, &c).unwrap();
-        assert_eq!(RunDir::open(&root).unwrap().1, c);
+        assert_eq!(RunDir::open(&root).unwrap().1, c.resolved());
         let written = std::fs::read_to_string(run.config_path()).unwrap();
         assert!(written.contains("plan_stages = []"), "{written}");
         std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    /// Every config shipped in `configs/train/` reads and passes the rules.
+    #[test]
+    fn every_shipped_training_config_reads() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/train");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let file = path.display().to_string();
+                TrainConfig::from_user_toml(&text, &file).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2, "{n} configs in {dir}");
     }
 
     /// A Phase-2 checkpoint keeps the `pi-sensitivity` loss's M through `phase2.json`.
@@ -1001,6 +1033,17 @@ mod tests {
             std::fs::write(root.join("config.toml"), toml::to_string(&c).unwrap()).unwrap();
             RunDir::open(&root).unwrap().0
         };
+        assert!(reopen(&|_| ()).load().unwrap().is_some());
+        // a record written before a key existed does not hold it, and is not checked on it
+        let index = root.join("checkpoint/phase1.json");
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
+        json["trained_with"]["phase1"]
+            .as_object_mut()
+            .unwrap()
+            .remove("final_learning_rate")
+            .unwrap();
+        std::fs::write(&index, json.to_string()).unwrap();
         assert!(reopen(&|_| ()).load().unwrap().is_some());
         let allowed = |c: &mut TrainConfig| {
             c.phase1.iterations += 2;

@@ -366,3 +366,44 @@ fn resume_after_a_stop_mid_iteration_gives_the_same_weights() {
     let flown = sama_learn::PolicyController::sa(sa.weights.to_safetensors().into(), "sa").unwrap();
     assert_eq!(flown.name(), "sa");
 }
+
+/// `final_learning_rate` acts on the last iteration alone: the iterations before it train to
+/// the same bits as at the paper's constant rate, the last one to others.
+#[test]
+fn the_final_learning_rate_changes_only_the_last_iteration() {
+    let w = world();
+    let setup = w.setup();
+    let constant = small(Method::SamaFt);
+    assert_eq!(constant.final_learning_rate(), constant.learning_rate);
+    let decayed = Phase1Config {
+        final_learning_rate: Some(constant.learning_rate / 100.0),
+        ..constant.clone()
+    };
+    let run = |cfg: &Phase1Config| {
+        run_phase1(
+            &setup,
+            cfg,
+            7,
+            &w.scenario,
+            &mut MemoryStore::default(),
+            &Quiet,
+        )
+        .unwrap()
+    };
+    let (a, b) = (run(&decayed), run(&constant));
+    let last = decayed.iterations;
+    for (x, y) in a.metrics[..last].iter().zip(&b.metrics[..last]) {
+        assert_eq!((x.loss, x.eval_ape_m), (y.loss, y.eval_ape_m));
+    }
+    assert_ne!(a.metrics[last].loss, b.metrics[last].loss);
+    assert!(weights_bits(&a.weights) != weights_bits(&b.weights));
+    // a rate above learning_rate is refused, naming the field
+    let err = Phase1Config {
+        final_learning_rate: Some(2.0 * decayed.learning_rate),
+        ..decayed
+    }
+    .validate("c.toml")
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("phase1.final_learning_rate"), "{err}");
+}
