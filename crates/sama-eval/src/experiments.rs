@@ -83,16 +83,15 @@ impl ReproduceConfig {
                 Method::SamaFt,
             ],
             curve_seeds: 6,
-            // Fig. 3 compares the paper's Phase-1 methods: its latent, no plan stages and its
-            // constant rate for each of them (sama-100-ft's defaults in `sama train` take the
-            // first two of ours)
+            // Fig. 3 compares the paper's Phase-1 methods: its latent and no plan stages for
+            // each of them (sama-100-ft's defaults in `sama train` are ours; the constant
+            // rate, `final_learning_rate` left out, is every method's default)
             curve_phase1: Phase1Config {
                 iterations: 5,
                 demos_per_iteration: 2,
                 eval_episodes: 10,
                 latent: Some(sama_learn::weights::Latent::Learned),
                 plan_stages: Some(Vec::new()),
-                final_learning_rate: Some(d.phase1.learning_rate),
                 ..d.phase1
             },
         }
