@@ -776,11 +776,10 @@ fn train_epochs(
     let with_env = weights.mu.is_some();
     let stage = format!("iteration {iteration}: training");
     let stream = SHUFFLE_STREAM + ((iteration as u64) << 20);
-    // the last iteration's rate falls to `final_learning_rate` over its steps (the steps of
-    // `run_epochs`: ceil(n / batch) per epoch)
+    // the last iteration's rate falls to `final_learning_rate` over its steps
     let (lr, end) = (cfg.learning_rate, cfg.final_learning_rate());
     let decay = iteration == cfg.iterations && end < lr;
-    let steps = epochs * data.len().div_ceil(cfg.batch_size.min(data.len().max(1)));
+    let steps = epochs * minibatch_rows(data.len(), cfg.batch_size).1;
     let mut k = 0;
     let loss = run_epochs(
         data.len(),
@@ -831,6 +830,13 @@ pub(crate) fn cosine_rate(start: f64, end: f64, k: usize, steps: usize) -> f64 {
     start * (r + (1.0 - r) * c)
 }
 
+/// The rows of [`run_epochs`]' minibatches over `n` samples asked in `batch`s, and how many
+/// minibatches make an epoch.
+fn minibatch_rows(n: usize, batch: usize) -> (usize, usize) {
+    let b = batch.min(n.max(1));
+    (b, n.div_ceil(b))
+}
+
 /// `epochs` epochs of minibatches of `batch` over `n` samples: each epoch shuffles the indices
 /// by (`seed`, `stream` + epoch) of `shuffle` and hands `step` one minibatch of them after
 /// another, `step` returns its loss. Shown as stage `stage`, one tick per epoch, and stopped
@@ -844,7 +850,7 @@ pub(crate) fn run_epochs(
     progress: &dyn Progress,
     mut step: impl FnMut(&[u32]) -> f64,
 ) -> Result<f64, LearnError> {
-    let b = batch.min(n.max(1));
+    let (b, _) = minibatch_rows(n, batch);
     let mut order: Vec<u32> = (0..n as u32).collect();
     let mut last = f64::NAN;
     progress.stage(stage, epochs as u64);
