@@ -127,15 +127,24 @@ pub struct ReproduceArgs {
     /// expected times).
     #[arg(long)]
     json: bool,
+    /// The expert's config (TOML; keys left out keep the built-in defaults, configs/expert.toml)
+    /// for every policy's teacher and for the expert and RTMPC+DO rows, e.g.
+    /// configs/expert-paper-planner.toml: the paper's hover linearization without our tilt
+    /// residual (docs/expert.md).
+    #[arg(long)]
+    expert_config: Option<PathBuf>,
 }
 
 /// `sama reproduce`.
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
-    let cfg = if args.quick {
+    let mut cfg = if args.quick {
         ReproduceConfig::quick()
     } else {
         ReproduceConfig::full()
     };
+    if let Some(path) = &args.expert_config {
+        cfg.expert = crate::commands::load_expert_config(Some(path))?;
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(if args.quick {
             "runs/reproduce-quick"

@@ -263,6 +263,22 @@ fn expert_weights_and_tube_sizes_out_of_range() {
             file,
         ];
         expect_error(&args, &[&["expert.toml"][..], &needles].concat());
+        // the reproduction reads the same file before it starts anything
+        let out = dir.join("reproduction");
+        let args = [
+            "reproduce",
+            "--quick",
+            "--expert-config",
+            file,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        expect_error(&args, &[&["expert.toml"][..], &needles].concat());
+        assert!(
+            !out.exists(),
+            "a refused reproduction wrote {}",
+            out.display()
+        );
     }
 }
 

@@ -5,7 +5,8 @@
 //! One 500 Hz step (re-solving every step by default):
 //! 1. the design for e is taken from the cache or computed ([`RtmpcDesign::new`]);
 //! 2. the QP of eq. 3–5 is built: the affine term from the known external force and torque
-//!    plus the hover model's tilt residual at the current tilt ([`crate::input::tilt_residual`]),
+//!    plus the hover model's tilt residual at the current tilt ([`crate::input::tilt_residual`];
+//!    our addition, left out with `tilt_residual = false`: the paper's eq. 10 alone),
 //!    stage references from the window with the tilt that the reference's acceleration, drag and
 //!    that force need, x̌_0 ∈ [x − z, x + z]
 //!    ∩ (X ⊖ Z), x̌_i ∈ X ⊖ Z, ǔ_i ∈ U ⊖ KZ;
@@ -83,6 +84,10 @@ pub struct RtmpcConfig {
     pub tightening_cap: f64,
     /// Re-solve every this many control steps (1: 500 Hz; 5: 100 Hz).
     pub resolve_every: usize,
+    /// Adds the hover model's tilt residual m·r at the current tilt to the planning model's
+    /// known force ([`crate::input::tilt_residual`]; our addition, docs/expert.md). `false` plans
+    /// on the hover linearization of eq. 10 alone, as the paper does.
+    pub tilt_residual: bool,
 }
 
 impl Default for RtmpcConfig {
@@ -105,6 +110,7 @@ impl Default for RtmpcConfig {
             torque_share: [0.4, 0.4, 0.15],
             tightening_cap: 0.3,
             resolve_every: 1,
+            tilt_residual: true,
         }
     }
 }
@@ -790,7 +796,11 @@ impl Rtmpc {
     ) -> bool {
         let input = InputBox::new(&self.vehicle, e, &design.kz, &self.cfg);
         let frame = YawFrame::new(x[8]);
-        let tilt_force = e.mass * tilt_residual(&frame.state(x), e.mass, input.u_eq[0]);
+        let tilt_force = if self.cfg.tilt_residual {
+            e.mass * tilt_residual(&frame.state(x), e.mass, input.u_eq[0])
+        } else {
+            Vector3::zeros()
+        };
         self.build_qp(&frame, x, window, e, &design, &input, &tilt_force);
         self.stats.solves += 1;
         // An empty box (the state outside X ⊕ Z) comes back as Infeasible before any iteration.

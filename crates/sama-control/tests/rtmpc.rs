@@ -395,15 +395,16 @@ set = { fext_x = 0.0, fext_y = 6.0, fext_z = 0.0 }
 
 #[test]
 fn shipped_expert_config_equals_the_defaults_and_bad_fields_are_named() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/expert.toml"
-    ))
-    .unwrap();
-    assert_eq!(
-        RtmpcConfig::from_toml(&text, "expert.toml").unwrap(),
-        RtmpcConfig::default()
-    );
+    let shipped = |name: &str| {
+        let path = format!("{}/../../configs/{name}", env!("CARGO_MANIFEST_DIR"));
+        RtmpcConfig::from_toml(&std::fs::read_to_string(path).unwrap(), name).unwrap()
+    };
+    assert_eq!(shipped("expert.toml"), RtmpcConfig::default());
+    let paper = RtmpcConfig {
+        tilt_residual: false,
+        ..RtmpcConfig::default()
+    };
+    assert_eq!(shipped("expert-paper-planner.toml"), paper);
     let err = RtmpcConfig::from_toml("horizon = 0", "bad.toml")
         .unwrap_err()
         .to_string();
@@ -441,6 +442,32 @@ fn another_planning_step_tracks_the_heart_as_the_default_does() {
             "{dt_plan_s} s: {other} m against {default} m"
         );
     }
+}
+
+/// `tilt_residual = false` plans on the hover linearization alone (the paper's eq. 10): the
+/// model then misses the plant's (g + δf/m) tan θ at the heart's tilts, and the nominal heart
+/// is tracked at about twice the default's error (session 43: 0.0139 against 0.0060 m).
+#[test]
+fn the_tilt_residual_halves_the_nominal_heart_s_error() {
+    let vehicle = Vehicle::hexacopter();
+    let nominal = Scenario::builtin("nominal").unwrap();
+    let with = expert_on_the_heart(&vehicle, &nominal, &RtmpcConfig::default());
+    let paper = RtmpcConfig {
+        tilt_residual: false,
+        ..RtmpcConfig::default()
+    };
+    let without = expert_on_the_heart(&vehicle, &nominal, &paper);
+    eprintln!(
+        "nominal heart: APE {:.4} m with the tilt residual, {:.4} m without",
+        with.ape_m, without.ape_m
+    );
+    assert_eq!((with.violations, without.violations), (0, 0));
+    assert!(
+        without.ape_m > 1.5 * with.ape_m,
+        "without {} m, with {} m",
+        without.ape_m,
+        with.ape_m
+    );
 }
 
 /// The plan's nominal states, which plan-stage labels sample (docs/learning.md, session 36):

@@ -577,7 +577,16 @@ fn markdown(f: &ResultsFile, timing: &Timing, total_s: f64, figs: &[(&str, Strin
         s,
         "Over the expert's APE on heart + wind (the RTMPC that knows e): ours sama {os:.2}×, RTMPC+DO {od:.2}×, SA \
          {osa:.2}×; the paper's sama {ps:.2}×, RTMPC+DO {pd:.2}×, SA {psa:.2}×. The ordering is decided by how close \
-         the student and the observer-based RTMPC each come to the expert.\n"
+         the student and the observer-based RTMPC each come to the expert. {}\n",
+        if c.expert.tilt_residual {
+            "Here the expert and RTMPC+DO plan with the hover model's tilt residual at the current tilt \
+             (our addition, docs/expert.md), which brings RTMPC+DO close to the expert; `sama reproduce \
+             --expert-config configs/expert-paper-planner.toml` plans on the paper's hover linearization \
+             alone (eq. 10)."
+        } else {
+            "Here the expert and RTMPC+DO plan on the paper's hover linearization alone (eq. 10; \
+             `tilt_residual = false`), without the tilt residual that the default adds (docs/expert.md)."
+        }
     );
 
     let _ = writeln!(s, "## Table III: time per action [ms]\n");

@@ -99,6 +99,7 @@ fn a_tiny_reproduction_is_complete_resumable_and_deterministic() {
         "0.110",
         "0.772",
         "RTMPC+DO",
+        "plan with the hover model's tilt residual",
     ] {
         assert!(report.contains(needle), "report.md lacks {needle}");
     }
