@@ -296,6 +296,16 @@ impl FlownArgs {
             (None, Some(c)) => c.expert,
             (path, _) => load_expert_config(path)?,
         };
+        if !expert.tilt_residual {
+            let from = match (self.expert_config.as_deref(), run) {
+                (Some(path), _) => path.display().to_string(),
+                (None, Some(dir)) => dir.join("config.toml").display().to_string(),
+                (None, None) => "the expert config".to_string(),
+            };
+            notes.push(format!(
+                "note: the expert and rtmpc-do plan on the hover linearization alone, without the tilt residual (`tilt_residual = false` in {from}; the paper's planner, docs/expert.md)"
+            ));
+        }
         let (vehicle, trajectory) = (
             Vehicle::resolve(&vehicle).map_err(from_run(self.vehicle.as_ref(), "vehicle"))?,
             Trajectory::resolve(&trajectory)

@@ -76,6 +76,27 @@ fn eight_does_not_diverge_and_wind_shows_a_steady_offset() {
     assert!(b > 2.0 * a, "wind APE {b} vs calm {a}");
 }
 
+/// `--expert-config configs/expert-paper-planner.toml` reaches the expert (the nominal heart
+/// is tracked worse without the tilt residual), and the command says which planner flew.
+#[test]
+fn the_paper_s_planner_is_a_config_and_is_named() {
+    let fly = |extra: &[&str]| {
+        let mut args = vec!["simulate", "--controller", "expert", "--json"];
+        args.extend_from_slice(extra);
+        let out = sama(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        (json(&out)["ape_m"].as_f64().unwrap(), stderr)
+    };
+    let (with, quiet) = fly(&[]);
+    let (without, note) = fly(&["--expert-config", "configs/expert-paper-planner.toml"]);
+    assert!(without > 1.5 * with, "without {without} m, with {with} m");
+    assert!(!quiet.contains("tilt residual"), "{quiet}");
+    assert!(
+        note.contains("without the tilt residual") && note.contains("expert-paper-planner.toml"),
+        "{note}"
+    );
+}
+
 fn read_log(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let mut r = csv::Reader::from_path(path).unwrap();
     let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
