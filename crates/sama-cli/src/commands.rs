@@ -292,18 +292,15 @@ impl FlownArgs {
             trained.as_ref().map(|c| c.trajectory.as_str()),
             "heart",
         );
-        let expert = match (self.expert_config.as_deref(), trained) {
-            (None, Some(c)) => c.expert,
-            (path, _) => load_expert_config(path)?,
+        // the expert and the file it came from (none: the built-in defaults)
+        let (expert, from) = match (self.expert_config.as_deref(), trained) {
+            (None, Some(c)) => (c.expert, run.map(|dir| dir.join("config.toml"))),
+            (path, _) => (load_expert_config(path)?, path.map(Path::to_path_buf)),
         };
-        if !expert.tilt_residual {
-            let from = match (self.expert_config.as_deref(), run) {
-                (Some(path), _) => path.display().to_string(),
-                (None, Some(dir)) => dir.join("config.toml").display().to_string(),
-                (None, None) => "the expert config".to_string(),
-            };
+        if let (false, Some(from)) = (expert.tilt_residual, from) {
             notes.push(format!(
-                "note: the expert and rtmpc-do plan on the hover linearization alone, without the tilt residual (`tilt_residual = false` in {from}; the paper's planner, docs/expert.md)"
+                "note: the expert and rtmpc-do plan on the hover linearization alone, without the tilt residual (`tilt_residual = false` in {}; the paper's planner, docs/expert.md)",
+                from.display()
             ));
         }
         let (vehicle, trajectory) = (
