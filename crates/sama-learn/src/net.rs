@@ -320,28 +320,24 @@ impl PhiNet {
 
     /// The skip path's input for `b` windows starting at rows 0…b−1 of `rows` `[n, len, d]`
     /// (newest first): the mean of each window's newest [`sama_policy::PHI_SKIP_ROWS`] residual
-    /// forces f̂_n, as `[n · b, 3]`.
-    fn skip_input(&self, rows: &Tensor<3>, b: usize) -> Tensor<2> {
-        let n = rows.dims()[0];
+    /// forces f̂_n, as `[n, b, 3]`.
+    fn skip_input(&self, rows: &Tensor<3>, b: usize) -> Tensor<3> {
         let f = rows.clone().narrow(2, self.skip_at, 3);
         let mut sum = f.clone().narrow(1, 0, b);
         for j in 1..sama_policy::PHI_SKIP_ROWS {
             sum = sum + f.clone().narrow(1, j, b);
         }
         sum.div_scalar(sama_policy::PHI_SKIP_ROWS as f32)
-            .reshape([n * b, 3])
     }
 
     /// Per-step features h = ReLU(W₂ ReLU(W₁ u + b₁) + b₂) of `u` `[n, len, 18]`, as
     /// `[n, len, 32]` (channels last).
     fn project(&self, u: Tensor<3>) -> Tensor<3> {
-        let [n, len, d] = u.dims();
-        let mut h = u.reshape([n * len, d]);
+        let mut h = u;
         for l in &self.mlp {
-            h = relu(l.forward(h));
+            h = relu(per_chunk(l, h));
         }
-        let c = h.dims()[1];
-        h.reshape([n, len, c])
+        h
     }
 
     /// Convolution l of the paper's network (stride 4) on channels-first `x` `[n, 32, len]`,
@@ -362,7 +358,7 @@ impl PhiNet {
         let skip = self
             .skip
             .as_ref()
-            .map(|s| s.forward(self.skip_input(&windows, 1)));
+            .map(|s| per_chunk(s, self.skip_input(&windows, 1)).squeeze_dim::<2>(1));
         // channels first for burn's conv1d
         let mut x = self.project(windows).swap_dims(1, 2);
         for l in 0..self.conv_w.len() {
@@ -391,7 +387,7 @@ impl PhiNet {
         let skip = self
             .skip
             .as_ref()
-            .map(|s| s.forward(self.skip_input(&rows, b)));
+            .map(|s| per_chunk(s, self.skip_input(&rows, b)));
         let mut x = self.project(rows);
         let mut dil = 1;
         for l in 0..self.conv_w.len() {
@@ -404,33 +400,52 @@ impl PhiNet {
             .map(|k| x.clone().narrow(1, k * dil, b))
             .collect();
         let flat = Tensor::stack::<4>(taps, 3) // [n, b, c, 4]
-            .reshape([n * b, c * PHI_OUT_LEN]);
-        let z = self.head.forward(flat);
-        match skip {
+            .reshape([n, b, c * PHI_OUT_LEN]);
+        let z = per_chunk(&self.head, flat);
+        let z = match skip {
             None => z,
             Some(s) => z + s,
-        }
+        };
+        let latent = z.dims()[2];
+        z.reshape([n * b, latent])
     }
 
     /// Convolution l with stride 1 and dilation `dil` on channels-last `x` `[n, len, c]`, as
     /// one matrix product: y[t] = ReLU(b + Σₖ W[:, :, k] x[t + k·dil]) with the taps side by side
-    /// (`[n · len', 8 · c]`, k-major) against W laid out as `[8 · c, c']`. burn-flex's direct
+    /// (`[n, len', 8 · c]`, k-major) against W laid out as `[8 · c, c']`, chunk by chunk
+    /// ([`per_chunk`] says why). burn-flex's direct
     /// dilated conv1d (and its transpose in the backward pass) took a third of Phase 2's time.
     fn conv_taps(&self, l: usize, x: Tensor<3>, dil: usize) -> Tensor<3> {
-        let [n, len, c] = x.dims();
+        let [_, len, c] = x.dims();
         let [c_out, _, kernel] = self.conv_w[l].val().dims();
         let out = len - (kernel - 1) * dil;
         let taps: Vec<Tensor<3>> = (0..kernel)
             .map(|k| x.clone().narrow(1, k * dil, out))
             .collect();
-        let cols = Tensor::cat(taps, 2).reshape([n * out, kernel * c]);
-        // W [c', c, k] → [k, c, c'] → [k · c, c']
+        let cols = Tensor::cat(taps, 2); // [n, out, 8 · c]
+                                         // W [c', c, k] → [k, c, c'] → [1, k · c, c'], one product per chunk (`per_chunk`)
         let w = self.conv_w[l]
             .val()
             .permute([2, 1, 0])
-            .reshape([kernel * c, c_out]);
-        let bias = self.conv_b[l].val().reshape([1, c_out]);
-        relu(cols.matmul(w) + bias).reshape([n, out, c_out])
+            .reshape([1, kernel * c, c_out]);
+        let bias = self.conv_b[l].val().reshape([1, 1, c_out]);
+        relu(cols.matmul(w) + bias)
+    }
+}
+
+/// `l` on each chunk of `x` `[n, len, d]` as a product of its own (a batched matmul), not as one
+/// product over all `n · len` rows: the weight's gradient is then each chunk's sum over its
+/// `len` rows, added chunk by chunk. gemm sums a product's inner dimension in blocks of kc ≥ 512
+/// terms, kc sized from the L1 cache's associativity (gemm-common 0.19, `kernel_params`: 512 on an
+/// 8-way L1, 1024 on a 12-way one), so a sum over more rows than 512 rounds differently from one
+/// CPU to another; with a chunk of at most 512 rows (the default's 4 × 128 windows: 467 rows) the
+/// same seed gives the same weights on any x86-64 with FMA (docs/adaptation.md, session 44). The
+/// forward pass is the same arithmetic as one product (each output sums its `d` inputs in order).
+fn per_chunk(l: &Linear, x: Tensor<3>) -> Tensor<3> {
+    let y = x.matmul(l.weight.val().unsqueeze::<3>());
+    match &l.bias {
+        Some(b) => y + b.val().unsqueeze::<3>(),
+        None => y,
     }
 }
 
@@ -575,5 +590,61 @@ impl PhiTrainer {
     /// Adam's state as bytes (for the checkpoint).
     pub fn optimizer_bytes(&self) -> Result<Vec<u8>, String> {
         adam_bytes(&self.optim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sama_sim::process::{seeded_rng, uniform};
+
+    /// Why Phase 2 gives the same weights on every CPU ([`per_chunk`]): over a minibatch of 4
+    /// chunks, each weight's gradient is, to the bit, the sum chunk after chunk of each chunk's
+    /// own gradient, so no product sums across chunks, where gemm's block size would decide
+    /// the rounding. A chunk alone has a quarter of the loss's terms, so its gradient is
+    /// exactly 4× its part of the minibatch's.
+    #[test]
+    fn a_weight_s_gradient_is_the_sum_of_its_chunks_gradients() {
+        let device = training_device();
+        let mut rng = seeded_rng(11, 0);
+        let (n, b, d) = (4, 128, 24);
+        let mut w = PhiWeights::init(d, 8, Some(18), &mut rng);
+        let skip = &mut w.skip.as_mut().expect("skip").map.weight;
+        skip.iter_mut()
+            .for_each(|v| *v = uniform(&mut rng, -0.5, 0.5) as f32);
+        let net = PhiNet::from_weights(&w, &device);
+        let len = b + PHI_SPAN - 1;
+        let rows: Vec<f32> = (0..n * len * d)
+            .map(|_| uniform(&mut rng, -1.0, 1.0) as f32)
+            .collect();
+        // every weight matrix (the biases' sums run over rows in one order on every CPU)
+        let grads_of = |rows: &[f32], n: usize| -> Vec<Vec<f32>> {
+            let x = Tensor::<3>::from_data(TensorData::new(rows.to_vec(), [n, len, d]), &device);
+            let grads = net.forward_chunks(x).powi_scalar(2).mean().backward();
+            let conv = net.conv_w.iter().map(|p| p.val().grad(&grads));
+            let conv = conv.map(|g| g.expect("a gradient").into_data());
+            let dense = net.mlp.iter().chain([&net.head]).chain(net.skip.as_ref());
+            let dense = dense.map(|l| l.weight.val().grad(&grads).expect("a gradient"));
+            (conv.chain(dense.map(|g| g.into_data())))
+                .map(|g| g.try_to_vec::<f32>().expect("f32"))
+                .collect()
+        };
+        let whole = grads_of(&rows, n);
+        let mut sum: Vec<Vec<f32>> = whole.iter().map(|g| vec![0.0; g.len()]).collect();
+        for chunk in rows.chunks(len * d) {
+            for (s, g) in sum.iter_mut().zip(grads_of(chunk, 1)) {
+                s.iter_mut().zip(g).for_each(|(s, g)| *s += g / n as f32);
+            }
+        }
+        for (k, (s, g)) in sum.iter().zip(&whole).enumerate() {
+            let differ = s.iter().zip(g).filter(|(a, b)| a != b).count();
+            assert_eq!(
+                differ,
+                0,
+                "weight {k}: {differ} of {} entries differ",
+                g.len()
+            );
+            assert!(g.iter().any(|&v| v != 0.0), "weight {k}: no gradient");
+        }
     }
 }
