@@ -422,8 +422,9 @@ impl PhiNet {
         let taps: Vec<Tensor<3>> = (0..kernel)
             .map(|k| x.clone().narrow(1, k * dil, out))
             .collect();
-        let cols = Tensor::cat(taps, 2); // [n, out, 8 · c]
-                                         // W [c', c, k] → [k, c, c'] → [1, k · c, c'], one product per chunk (`per_chunk`)
+        // the taps side by side, [n, out, 8 · c]; W [c', c, k] → [k, c, c'] → [1, k · c, c'],
+        // one product per chunk ([`per_chunk`])
+        let cols = Tensor::cat(taps, 2);
         let w = self.conv_w[l]
             .val()
             .permute([2, 1, 0])
@@ -438,9 +439,10 @@ impl PhiNet {
 /// `len` rows, added chunk by chunk. gemm sums a product's inner dimension in blocks of kc ≥ 512
 /// terms, kc sized from the L1 cache's associativity (gemm-common 0.19, `kernel_params`: 512 on an
 /// 8-way L1, 1024 on a 12-way one), so a sum over more rows than 512 rounds differently from one
-/// CPU to another; with a chunk of at most 512 rows (the default's 4 × 128 windows: 467 rows) the
-/// same seed gives the same weights on any x86-64 with FMA (docs/adaptation.md, session 44). The
-/// forward pass is the same arithmetic as one product (each output sums its `d` inputs in order).
+/// CPU to another; with chunks of at most 512 rows (the default's 4 × 128 windows: 467 rows each)
+/// no sum depends on kc (docs/adaptation.md, "The same bits on every CPU";
+/// `tools/kc_invariance.sh`). The forward pass is the same arithmetic as one product (each output
+/// sums its `d` inputs in order).
 fn per_chunk(l: &Linear, x: Tensor<3>) -> Tensor<3> {
     let y = x.matmul(l.weight.val().unsqueeze::<3>());
     match &l.bias {
