@@ -441,7 +441,7 @@ impl PhiNet {
 /// 8-way L1, 1024 on a 12-way one), so a sum over more rows than 512 rounds differently from one
 /// CPU to another; with chunks of at most 512 rows (the default's 4 × 128 windows: 467 rows each)
 /// no sum depends on kc (docs/adaptation.md, "The same bits on every CPU";
-/// `tools/kc_invariance.sh`). The forward pass is the same arithmetic as one product (each output
+/// `tools/cpu_invariance.sh`). The forward pass is the same arithmetic as one product (each output
 /// sums its `d` inputs in order).
 fn per_chunk(l: &Linear, x: Tensor<3>) -> Tensor<3> {
     let y = x.matmul(l.weight.val().unsqueeze::<3>());
