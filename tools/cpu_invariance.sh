@@ -1,20 +1,26 @@
 #!/bin/bash
-# cpu_invariance.sh RUN [SCRATCH]: does Phase 2 give the same weights on another x86-64 CPU?
+# cpu_invariance.sh RUN [SCRATCH]: does Phase 2 give the same result on another CPU?
 #
 # Trains Phase 2 of RUN again at a small size (RUN's Phase 1; 2 iterations of 4 rollouts and 100
-# updates, one fine-tuning iteration) with this checkout's release build, three times:
+# updates, one fine-tuning iteration) with this checkout's release build, up to four times:
 #   1. on this machine as it is;
 #   2. with Linux reporting a Haswell's caches (L1d 32 KB 8-way, L2 256 KB 8-way, L3 8 MB 16-way:
 #      files bound over /sys/devices/system/cpu/cpu*/cache in a private mount namespace). gemm
 #      reads its block sizes, kc among them, from there (gemm-common's `cache_info`), so this
 #      changes where every long sum is cut, with no other change;
 #   3. as 2, under `qemu-x86_64 -cpu Haswell` (AVX2 and FMA, no AVX-512: gemm and burn-flex then
-#      take their AVX2 kernels, as on a real Haswell or Zen 2). Skipped without qemu-user.
-# and prints each weights file's md5. The same md5 each time: the CPU does not reach Phase 2's
-# weights (docs/adaptation.md, "The same bits on every CPU"). Needs root (unshare, mount), a run
+#      take their AVX2 kernels, as on a real Haswell or Zen 2). Skipped without qemu-user;
+#   4. the aarch64 build (NEON kernels) under `qemu-aarch64`, where one is built (`rustup target
+#      add aarch64-unknown-linux-gnu`, `apt-get install gcc-aarch64-linux-gnu`, then
+#      `CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc cargo build --release
+#      --target aarch64-unknown-linux-gnu -p sama-cli`); skipped otherwise.
+# Each time it prints the md5 of the weights and of metrics.jsonl less its wall times (the
+# losses, the evaluations, R²). The same two md5s each time: the CPU reaches neither (docs/
+# adaptation.md, "The same bits on every CPU"). Needs root (unshare, mount), python3, a run
 # directory with Phase 1 done (e.g. `sama train --phase 1`) and `cargo build --release -p
-# sama-cli` (or SAMA_BIN=another build of it); qemu-user from Debian's packages for step 3 (`apt-get install qemu-user`). Steps 1
-# and 2 take seconds, step 3 about 5 minutes (the emulator is ~75× slower).
+# sama-cli` (or SAMA_BIN=another x86-64 build of it); qemu-user from Debian's packages for 3 and
+# 4 (`apt-get install qemu-user`). Steps 1 and 2 take seconds, 3 and 4 about 6 minutes each
+# (the emulator is ~100× slower).
 set -euo pipefail
 if [ $# -lt 1 ] || [ ! -f "$1/checkpoint/phase1.json" ]; then
   echo "usage: $0 RUN [SCRATCH]  (RUN: a run directory with Phase 1 done)" >&2
@@ -66,11 +72,21 @@ PY
 
 cpus=("this machine" "Haswell caches")
 wrap=("" "unshare -m $scratch/with-haswell-cache.sh")
+bins=("$bin" "$bin")
+arm="$top/target/aarch64-unknown-linux-gnu/release/sama"
 if command -v qemu-x86_64 > /dev/null; then
   cpus+=("Haswell caches + qemu -cpu Haswell")
   wrap+=("unshare -m $scratch/with-haswell-cache.sh qemu-x86_64 -cpu Haswell")
+  bins+=("$bin")
+  if [ -x "$arm" ] && [ -z "${SAMA_BIN:-}" ]; then
+    cpus+=("aarch64 under qemu")
+    wrap+=("qemu-aarch64 -L /usr/aarch64-linux-gnu")
+    bins+=("$arm")
+  else
+    echo "no aarch64 build ($arm): aarch64 is skipped" >&2
+  fi
 else
-  echo "no qemu-x86_64 (apt-get install qemu-user): the emulated Haswell is skipped" >&2
+  echo "no qemu-x86_64 (apt-get install qemu-user): the emulated CPUs are skipped" >&2
 fi
 first=""
 for i in "${!cpus[@]}"; do
@@ -78,13 +94,19 @@ for i in "${!cpus[@]}"; do
   rm -rf "$d" && cp -r "$base" "$d"
   start=$(date +%s)
   # qemu warns about every host CPU feature its TCG lacks; those lines go to the log.
-  (cd "$top" && ${wrap[$i]} "$bin" train --resume "$d" > "$d.log" 2>&1)
-  sum=$(md5sum < "$d/weights.safetensors" | cut -d' ' -f1)
-  echo "${cpus[$i]}: weights md5 $sum ($(( $(date +%s) - start )) s)"
-  first=${first:-$sum}
-  if [ "$sum" != "$first" ]; then
-    echo "different weights: the CPU reaches Phase 2 (logs: $scratch/phase2-*.log)"
+  (cd "$top" && ${wrap[$i]} "${bins[$i]}" train --resume "$d" > "$d.log" 2>&1)
+  weights=$(md5sum < "$d/weights.safetensors" | cut -d' ' -f1)
+  metrics=$(python3 -c '
+import json, sys
+for line in open(sys.argv[1]):
+    m = json.loads(line)
+    print(json.dumps({k: v for k, v in m.items() if not k.endswith("_s")}, sort_keys=True))
+' "$d/metrics.jsonl" | md5sum | cut -d' ' -f1)
+  echo "${cpus[$i]}: weights md5 $weights, metrics md5 $metrics ($(( $(date +%s) - start )) s)"
+  first=${first:-"$weights $metrics"}
+  if [ "$weights $metrics" != "$first" ]; then
+    echo "different results: the CPU reaches Phase 2 (compare $scratch/phase2-*/metrics.jsonl)"
     exit 1
   fi
 done
-echo "the same weights: neither gemm's block sizes nor the instruction set reach Phase 2"
+echo "the same weights and metrics: neither gemm's block sizes nor the instruction set reach Phase 2"

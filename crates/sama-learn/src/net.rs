@@ -52,6 +52,17 @@ fn to_linear(d: &Dense, id: u64, device: &Device) -> Linear {
     }
 }
 
+/// The mean of `t`'s entries as a step reports it: summed in f64 on the host, in row-major
+/// order, so the same on every CPU. burn-flex's `mean` adds in SIMD lanes as wide as the
+/// CPU's (4 on NEON, 8 on AVX2, 16 on AVX-512), and its f32 result differed in the last bits
+/// between this machine, an emulated Haswell and aarch64 (session 45, `tools/cpu_invariance.sh`);
+/// the gradient of that mean, 1/N on every entry, does not depend on the order, so the weights
+/// did not differ.
+fn reported_mean<const D: usize>(t: Tensor<D>) -> f64 {
+    let v = t.into_data().try_to_vec::<f32>().expect("f32 loss terms");
+    v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len().max(1) as f64
+}
+
 fn to_dense(l: &Linear) -> Dense {
     let w = l.weight.val();
     let [n_in, n_out] = w.dims();
@@ -196,9 +207,9 @@ impl Trainer {
         let e = Tensor::<2>::from_data(TensorData::new(env, [rows, n_env]), &self.device);
         let a = Tensor::<2>::from_data(TensorData::new(act, [rows, n_act]), &self.device);
         let pred = self.net.forward(o, e, self.latent);
-        let loss = (pred - a).powi_scalar(2).mean();
-        let value: f64 = loss.clone().into_scalar::<f32>() as f64;
-        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        let terms = (pred - a).powi_scalar(2);
+        let value = reported_mean(terms.clone());
+        let grads = GradientsParams::from_grads(terms.mean().backward(), &self.net);
         let net = std::mem::replace(
             &mut self.net,
             PolicyNet {
@@ -536,14 +547,15 @@ impl PhiTrainer {
         let target = Tensor::<2>::from_data(TensorData::new(z, [n * b, nz]), &self.device);
         let z_hat = self.net.forward_chunks(x);
         let diff = z_hat.clone() - target;
-        let mut loss = match &self.metric {
-            None => diff.powi_scalar(2).mean(),
-            Some(m) => (diff.clone().matmul(m.clone()) * diff).mean(),
+        let terms = match &self.metric {
+            None => diff.powi_scalar(2),
+            Some(m) => diff.clone().matmul(m.clone()) * diff,
         };
         let mut value = PhiStepLoss {
-            z: loss.clone().into_scalar::<f32>() as f64,
+            z: reported_mean(terms.clone()),
             action: None,
         };
+        let mut loss = terms.mean();
         debug_assert!(
             actions.is_none() || self.pi.is_some(),
             "an action loss needs a pi: PhiTrainer::set_pi"
@@ -560,9 +572,9 @@ impl PhiTrainer {
                 let o = Tensor::<2>::from_data(TensorData::new(a.obs, [k, n_obs]), &self.device);
                 let u = Tensor::<2>::from_data(TensorData::new(a.act, [k, n_act]), &self.device);
                 let pred = mlp_forward(&pi.pi, Tensor::cat(vec![o, z_hat.select(0, idx)], 1));
-                let l_a = (pred - u).powi_scalar(2).mean();
-                value.action = Some(l_a.clone().into_scalar::<f32>() as f64);
-                loss = loss + l_a.mul_scalar(a.weight);
+                let terms = (pred - u).powi_scalar(2);
+                value.action = Some(reported_mean(terms.clone()));
+                loss = loss + terms.mean().mul_scalar(a.weight);
             }
         }
         let grads = GradientsParams::from_grads(loss.backward(), &self.net);
