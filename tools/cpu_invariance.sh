@@ -13,7 +13,8 @@
 #   4. the aarch64 build (NEON kernels) under `qemu-aarch64`, where one is built (`rustup target
 #      add aarch64-unknown-linux-gnu`, `apt-get install gcc-aarch64-linux-gnu`, then
 #      `CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc cargo build --release
-#      --target aarch64-unknown-linux-gnu -p sama-cli`); skipped otherwise.
+#      --target aarch64-unknown-linux-gnu -p sama-cli`, from this checkout: the script runs
+#      whatever that path holds); skipped otherwise.
 # Each time it prints the md5 of the weights and of metrics.jsonl less its wall times (the
 # losses, the evaluations, R²). The same two md5s each time: the CPU reaches neither (docs/
 # adaptation.md, "The same bits on every CPU"). Needs root (unshare, mount), python3, a run
