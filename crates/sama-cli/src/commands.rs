@@ -61,10 +61,11 @@ struct SimulateSummary {
     steps: usize,
     wall_s: f64,
     csv: Option<String>,
-    /// `sama`: pooled R² of ẑ against z = mu(e) over the episode.
+    /// `sama`: pooled R² of ẑ against z = mu(e) over the episode (`null` where z does not
+    /// vary, as in `sama eval`).
     #[serde(skip_serializing_if = "Option::is_none")]
     latent_r2: Option<f64>,
-    /// `sama`: mean over the latent dimensions of their R².
+    /// `sama`: mean over the latent dimensions of their R² (`null` likewise).
     #[serde(skip_serializing_if = "Option::is_none")]
     latent_r2_per_dim: Option<f64>,
 }
@@ -141,9 +142,6 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
             z_hat.extend(l.z_hat.iter().map(|v| *v as f32));
         }
         r2 = latent_r2(&z, &z_hat, N_LATENT);
-        if r2.is_none() {
-            say!("ẑ against z = mu(e): no R², z does not vary in this episode");
-        }
     }
 
     if let Some(path) = &args.out {
@@ -164,8 +162,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         steps: s.steps,
         wall_s,
         csv: args.out.as_ref().map(|p| p.display().to_string()),
-        latent_r2: r2.map(|r| r.0),
-        latent_r2_per_dim: r2.map(|r| r.1),
+        // NaN is written as `null`
+        latent_r2: probe.map(|_| r2.map_or(f64::NAN, |r| r.0)),
+        latent_r2_per_dim: probe.map(|_| r2.map_or(f64::NAN, |r| r.1)),
     };
     say!(
         "{} on {} / {} (seed {}): {}, APE {:.4} m, max error {:.4} m, {}, {}, {} in {:.3} s",
@@ -181,8 +180,14 @@ pub fn simulate(args: &SimulateArgs) -> Result<()> {
         count(s.steps, "step"),
         wall_s
     );
-    if let Some((pooled, per_dim)) = r2 {
-        say!("ẑ against z = mu(e): R² {pooled:.3} (mean over dimensions {per_dim:.3})");
+    match r2 {
+        Some((pooled, per_dim)) => {
+            say!("ẑ against z = mu(e): R² {pooled:.3} (mean over dimensions {per_dim:.3})")
+        }
+        None if probe.is_some() => {
+            say!("ẑ against z = mu(e): no R², z does not vary in this episode")
+        }
+        None => {}
     }
     if args.json {
         crate::output::print_json(&summary)?;
@@ -443,6 +448,15 @@ fn controller_list(list: &str) -> Result<Vec<String>> {
         .map(|s| s.trim().to_string())
         .filter(|s| !s.is_empty())
         .collect();
+    for (i, n) in names.iter().enumerate() {
+        if let Some(j) = names[..i].iter().position(|m| m == n) {
+            anyhow::bail!(
+                "--controllers: names `{n}` twice (entries {} and {})",
+                j + 1,
+                i + 1
+            );
+        }
+    }
     if names.is_empty() {
         anyhow::bail!(
             "--controllers: names no controller (a comma-separated list, e.g. expert,rtmpc-do)"
@@ -485,8 +499,8 @@ pub struct BenchArgs {
     json: bool,
 }
 
-/// `sama bench`: time per action of each controller over one 10 s episode at 500 Hz, one
-/// thread (paper Table III).
+/// `sama bench`: time per action of each controller over one episode of the trajectory (10 s
+/// for the heart and the eight) at 500 Hz, one thread (paper Table III).
 pub fn bench(args: &BenchArgs) -> Result<()> {
     let (vehicle, trajectory, expert, notes) = args.flown.resolve(args.run.as_deref())?;
     let scenario = Scenario::resolve_for(&args.scenario, &vehicle)?;
@@ -639,6 +653,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
                     "controller `sa` flies a trained SA policy: give its run directory with --sa-run DIR"
                 ),
                 e if name == "sa" && args.sa_run.is_some() => anyhow::anyhow!("--sa-run: {e}"),
+                // `sa` fell back to --run, a sama policy
+                e if name == "sa" => anyhow::anyhow!(
+                    "--controllers: {e}; to fly an SA policy beside it, give the SA run with --sa-run DIR"
+                ),
                 e => name_flag("--controllers")(e),
             })
         })

@@ -41,7 +41,7 @@ enum Command {
     Train(train::TrainArgs),
     /// APE and robustness of each controller over seeded episodes (and R² of ẑ for sama).
     Eval(commands::EvalArgs),
-    /// Time each controller's action over one 10 s episode (paper Table III).
+    /// Time each controller's action over one episode of the trajectory (paper Table III).
     Bench(commands::BenchArgs),
     /// Regenerate the paper's tables and figures (Table II-III, Fig. 3-7) with a report.
     Reproduce(reproduce::ReproduceArgs),

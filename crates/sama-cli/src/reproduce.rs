@@ -113,7 +113,8 @@ impl ReproduceProgress for Lines {
 /// Arguments of `sama reproduce`.
 #[derive(Args, Debug)]
 pub struct ReproduceArgs {
-    /// Everything at a reduced size (about 6 min on 2 cores; `--plan` estimates each step).
+    /// Everything at a reduced size (5–6 min measured on 2 cores; `--plan` gives the estimate of
+    /// each step, which errs high).
     #[arg(long)]
     quick: bool,
     /// Directory of the reproduction (default runs/reproduce, or runs/reproduce-quick); a

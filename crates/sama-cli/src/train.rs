@@ -46,16 +46,19 @@ pub struct TrainArgs {
     /// Run directory to create (default runs/<method>-<trajectory>-seed<N>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the run in this directory from its last finished iteration (also: a run that
-    /// stopped after Phase 1 goes on with Phase 2).
+    /// Continue the run in this directory from its last finished iteration, as the killed
+    /// command would have (its --phase and --final-eval); a finished `--phase 1` run goes on
+    /// with Phase 2.
     #[arg(long, conflicts_with_all = ["config", "method", "trajectory", "seed", "iterations", "demos", "phase2_iterations", "out"])]
     resume: Option<PathBuf>,
-    /// Stop after this phase: 1 (pi and mu) or 2 (and the adaptation module phi).
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
-    phase: u8,
-    /// Realizations of the training environment for the final evaluation.
-    #[arg(long, default_value_t = 10, value_parser = crate::commands::episodes_parser())]
-    final_eval: usize,
+    /// Stop after this phase: 1 (pi and mu) or 2 (and the adaptation module phi) [default: 2;
+    /// with --resume, what the killed command asked for].
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2))]
+    phase: Option<u8>,
+    /// Realizations of the training environment for the final evaluation [default: 10; with
+    /// --resume, what the killed command asked for].
+    #[arg(long, value_parser = crate::commands::episodes_parser())]
+    final_eval: Option<usize>,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -198,12 +201,64 @@ fn default_out(c: &TrainConfig) -> PathBuf {
     PathBuf::from("runs").join(format!("{}-{traj}-seed{}", c.phase1.method, c.seed))
 }
 
+/// The flags of the command that started, or last resumed, a run that change what it trains
+/// or evaluates but not its config: kept in `checkpoint/train-flags.json`, so that `--resume`
+/// of a killed run does what the killed command would have done.
+#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, Copy, PartialEq)]
+struct StopFlags {
+    /// `--phase`: the phase to stop after.
+    phase: u8,
+    /// `--final-eval`: realizations of the final evaluation.
+    final_eval: usize,
+}
+
+const STOP_FLAGS: &str = "train-flags.json";
+
+impl StopFlags {
+    const DEFAULT: StopFlags = StopFlags {
+        phase: 2,
+        final_eval: 10,
+    };
+
+    /// This command's flags; with `--resume`, those not given are the run's recorded ones. A
+    /// run whose Phase-1-only command finished (`summary.json`) goes on into Phase 2, as the
+    /// README says.
+    fn resolve(args: &TrainArgs, run: Option<&RunDir>) -> Result<Self> {
+        let mut base = Self::DEFAULT;
+        if let Some(run) = run {
+            let path = run.root().join("checkpoint").join(STOP_FLAGS);
+            if path.exists() {
+                let text = read_text(&path)?;
+                base = serde_json::from_str(&text).map_err(|e| {
+                    anyhow::anyhow!(
+                        "{}: not the flags of a training command: {e}",
+                        path.display()
+                    )
+                })?;
+                if base.phase == 1 && run.summary_path().exists() {
+                    base.phase = 2;
+                }
+            }
+        }
+        Ok(StopFlags {
+            phase: args.phase.unwrap_or(base.phase),
+            final_eval: args.final_eval.unwrap_or(base.final_eval),
+        })
+    }
+
+    fn write(&self, run: &RunDir) -> Result<()> {
+        let path = run.root().join("checkpoint").join(STOP_FLAGS);
+        let text = serde_json::to_string(self)?;
+        crate::output::atomic_write(&path, |w| writeln!(w, "{text}"))
+    }
+}
+
 /// `sama train`.
 pub fn train(args: &TrainArgs) -> Result<()> {
     let (mut run, config, world) = match &args.resume {
         Some(dir) => {
             let (run, config) = RunDir::open(dir)?;
-            if args.phase == 1 && run.has_phase2() {
+            if args.phase == Some(1) && run.has_phase2() {
                 bail!(
                     "{}: --phase 1: this run has gone on to Phase 2 already (its weights hold phi); resume it without --phase 1",
                     run.root().display()
@@ -251,6 +306,14 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             (RunDir::create(&out, &config)?, config, world)
         }
     };
+    let flags = StopFlags::resolve(args, args.resume.as_ref().map(|_| &run))?;
+    if args.resume.is_some() && args.phase.is_none() && flags.phase == 1 {
+        say!(
+            "{}: started with --phase 1: stopping after Phase 1 (resume with --phase 2 to go on into Phase 2)",
+            run.root().display()
+        );
+    }
+    flags.write(&run)?;
     if let Some(note) = crate::commands::outside_x_note(&world.trajectory, &world.vehicle) {
         say!("{note}");
     }
@@ -289,7 +352,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     );
     let p2 = &config.phase2;
     let adaptive = p1.method.has_latent();
-    let phase2 = args.phase >= 2 && adaptive && p2.iterations > 0;
+    let phase2 = flags.phase >= 2 && adaptive && p2.iterations > 0;
     if phase2 {
         let frozen = match p2.first_finetune_iteration() {
             None => "pi and mu frozen".to_string(),
@@ -319,7 +382,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             p2.rollouts_per_iteration,
             scenario.name
         );
-    } else if args.phase >= 2 && !adaptive {
+    } else if flags.phase >= 2 && !adaptive {
         say!("Phase 2 skipped: an SA policy has no latent to estimate");
     }
     let start = Instant::now();
@@ -340,7 +403,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     };
 
     // final evaluation on fresh realizations: pi with the true z, and sama with ẑ
-    let seeds = final_eval_seeds(args.final_eval);
+    let seeds = final_eval_seeds(flags.final_eval);
     let eval = evaluate_student(&setup, scenario, &weights, &seeds)?;
     let eval_sama = match weights.phi {
         Some(_) => Some(evaluate_sama(
@@ -387,8 +450,8 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         start.elapsed().as_secs_f64()
     );
     say!(
-        "final evaluation over {} realizations of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %{}",
-        eval.episodes,
+        "final evaluation over {} of `{}`: {} APE {:.4} ± {:.4} m, robustness {:.0} %{}",
+        count(eval.episodes, "realization"),
         scenario.name,
         if adaptive {
             "with the true z"

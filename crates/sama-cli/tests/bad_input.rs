@@ -61,6 +61,25 @@ fn negative_mass_in_a_vehicle_file() {
 }
 
 #[test]
+fn an_empty_name_in_a_vehicle_or_scenario_file() {
+    let path = vehicle_with("empty_name", ("name = \"hexacopter\"", "name = \" \""));
+    expect_error(
+        &["simulate", "--vehicle", &path],
+        &["vehicle.toml", "`name`", "must not be empty"],
+    );
+    let path = scratch("empty_scenario_name").join("calm.toml");
+    std::fs::write(
+        &path,
+        "name = \"\"\n[base]\nranges = \"nominal\"\nswitch_probability = 0.0\ninitial = \"nominal\"\n",
+    )
+    .unwrap();
+    expect_error(
+        &["simulate", "--scenario", path.to_str().unwrap()],
+        &["calm.toml", "`name`", "must not be empty"],
+    );
+}
+
+#[test]
 fn implausible_magnitudes_in_a_vehicle_file() {
     // 1e-300 kg passed the sign rule and ended in a DARE that did not converge, naming no file
     let path = vehicle_with("tiny_mass", ("mass = [1.0, 1.6]", "mass = [1e-300, 1.6]"));
@@ -295,6 +314,17 @@ fn a_training_config_names_its_sections() {
         (
             "[phase1]\npi_hidden = 513\n",
             ["train.toml: field `phase1.pi_hidden`", "at most 512"],
+        ),
+        (
+            "[phase2]\neval_episodes = 0\n",
+            ["train.toml: field `phase2.eval_episodes`", "at least 1"],
+        ),
+        (
+            "[phase1]\nmethod = \"sa\"\nrelabels_per_label = 2\n",
+            [
+                "train.toml: field `phase1.relabels_per_label`",
+                "must be 0 for method sa",
+            ],
         ),
         (
             "[phase2]\nlearning_rate = 1e-4\nlearning_rate_final = 1e-3\n",

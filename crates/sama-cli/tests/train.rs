@@ -163,6 +163,21 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
     ]));
     assert_eq!(flown["controller"], "sama");
     assert!(flown["latent_r2"].as_f64().is_some());
+    // where z does not vary there is no R²: `null`, as in `sama eval`, not a missing key
+    let calm = json(&sama(&[
+        "simulate",
+        "--controller",
+        "sama",
+        "--run",
+        straight.to_str().unwrap(),
+        "--scenario",
+        "nominal",
+        "--json",
+    ]));
+    assert!(
+        calm["latent_r2"].is_null() && calm.get("latent_r2").is_some(),
+        "{calm}"
+    );
     // `sama eval`: the same seeds for every controller, the JSON of DESIGN §4; and the first
     // episode of `sama` in eval is the episode `simulate --seed 0` flew
     let ev = json(&sama(&[
@@ -299,6 +314,43 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         "the resumed run's weights differ from the uninterrupted run's"
     );
 
+    // a `--phase 1` command killed in Phase 1 resumes to the end of Phase 1 with its
+    // --final-eval; resumed once more, the finished Phase-1 run goes on into Phase 2 and ends
+    // where the straight run did
+    let p1 = root.join("phase1-killed");
+    let p1s = p1.to_str().unwrap();
+    kill_once(
+        &[
+            "train",
+            "--config",
+            c,
+            "--out",
+            p1s,
+            "--phase",
+            "1",
+            "--final-eval",
+            "1",
+        ],
+        &p1.join("checkpoint/phase1.json"),
+    );
+    let out = sama(&["train", "--resume", p1s, "--json"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("started with --phase 1: stopping after Phase 1"),
+        "{err}"
+    );
+    let stopped = json(&out);
+    assert_eq!(stopped["phase"], 1);
+    assert_eq!(stopped["final_eval"]["episodes"], 1);
+    assert!(!p1.join("checkpoint/phase2.json").exists());
+    let on = json(&sama(&["train", "--resume", p1s, "--json"]));
+    assert_eq!(on["phase"], 2);
+    assert_eq!(on["final_eval"]["episodes"], 1);
+    assert!(
+        std::fs::read(p1.join("weights.safetensors")).unwrap() == a,
+        "Phase 1 alone, then Phase 2, differs from the straight run"
+    );
+
     // bad input: one line, exit 2, naming the file and the rule
     let bad = |args: &[&str], needles: &[&str]| {
         let out = sama(args);
@@ -340,6 +392,46 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
             straight.to_str().unwrap(),
         ],
         &["unknown controller `mpc`"],
+    );
+    bad(
+        &[
+            "eval",
+            "--controllers",
+            "lqr,expert,lqr",
+            "--run",
+            straight.to_str().unwrap(),
+        ],
+        &["--controllers", "names `lqr` twice (entries 1 and 3)"],
+    );
+    bad(
+        &[
+            "eval",
+            "--controllers",
+            "sama,sa",
+            "--run",
+            straight.to_str().unwrap(),
+        ],
+        &["encoder mu", "--sa-run DIR"],
+    );
+    bad(
+        &["reproduce", "--quick", "--out", straight.to_str().unwrap()],
+        &["holds a training run", "give a new directory"],
+    );
+    let no_eval = root.join("no-eval.toml");
+    std::fs::write(
+        &no_eval,
+        SMALL.replacen("eval_episodes = 1", "eval_episodes = 0", 1),
+    )
+    .unwrap();
+    bad(
+        &[
+            "train",
+            "--config",
+            no_eval.to_str().unwrap(),
+            "--out",
+            root.join("y").to_str().unwrap(),
+        ],
+        &["no-eval.toml", "phase1.eval_episodes", "at least 1"],
     );
     bad(
         &[

@@ -353,11 +353,18 @@ impl ReproduceDir {
         let d = ReproduceDir {
             root: root.to_path_buf(),
         };
+        // a training run's directory (`sama train --out`) is not a reproduction's
+        let path = root.join("reproduce.json");
+        if !path.exists() && root.join("config.toml").exists() {
+            return Err(EvalError::file(
+                root,
+                "holds a training run (config.toml) and no reproduction (reproduce.json): give a new directory",
+            ));
+        }
         for sub in ["runs", "data", "figures"] {
             let p = root.join(sub);
             std::fs::create_dir_all(&p).map_err(|e| EvalError::file(&p, e))?;
         }
-        let path = root.join("reproduce.json");
         if path.exists() {
             let text = std::fs::read_to_string(&path).map_err(|e| EvalError::file(&path, e))?;
             let bad = |e: serde_json::Error| {

@@ -262,6 +262,7 @@ impl Phase1Config {
                 ("phase1.demos_per_iteration", self.demos_per_iteration),
                 ("phase1.epochs_first", self.epochs_first),
                 ("phase1.batch_size", self.batch_size),
+                ("phase1.eval_episodes", self.eval_episodes),
                 ("phase1.pi_hidden", self.pi_hidden),
                 ("phase1.mu_hidden", self.mu_hidden),
             ],
@@ -287,6 +288,16 @@ impl Phase1Config {
                 "phase1.latent",
                 format!(
                     "must be learned for method {} (it has no latent)",
+                    self.method
+                ),
+            ));
+        }
+        if self.relabels_per_label > 0 && !self.method.has_latent() {
+            return Err(sama_sim::ConfigError::invalid(
+                file,
+                "phase1.relabels_per_label",
+                format!(
+                    "must be 0 for method {} (counterfactual labels vary e, which it does not read)",
                     self.method
                 ),
             ));
@@ -629,11 +640,7 @@ pub fn run_phase1(
             }
         };
     let seeds = eval_seeds(cfg.eval_episodes);
-    let n_relabel = if method.has_latent() {
-        cfg.relabels_per_label
-    } else {
-        0
-    };
+    let n_relabel = cfg.relabels_per_label; // 0 without a latent (`validate`)
     for it in first..=cfg.iterations {
         let t0 = Instant::now();
         let demos: Vec<Demo> = if it == 0 {

@@ -173,6 +173,7 @@ impl Phase2Config {
                 ("phase2.updates_per_iteration", self.updates_per_iteration),
                 ("phase2.chunks_per_batch", self.chunks_per_batch),
                 ("phase2.windows_per_chunk", self.windows_per_chunk),
+                ("phase2.eval_episodes", self.eval_episodes),
             ],
         )?;
         if self.windows_per_chunk > 5000 {

@@ -185,6 +185,10 @@ impl Scenario {
     }
 
     fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        if self.name.trim().is_empty() {
+            // the name labels every result and log
+            return Err(ConfigError::invalid(file, "name", "must not be empty"));
+        }
         let p = self.base.switch_probability;
         if !(0.0..=1.0).contains(&p) {
             return Err(ConfigError::invalid(

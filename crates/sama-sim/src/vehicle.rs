@@ -279,6 +279,10 @@ impl Vehicle {
 
     /// Checks a vehicle config and precomputes the allocation.
     pub fn new(config: VehicleConfig, file: &str) -> Result<Self, ConfigError> {
+        if config.name.trim().is_empty() {
+            // the name labels every result and log
+            return Err(ConfigError::invalid(file, "name", "must not be empty"));
+        }
         let kappa = config.yaw_moment_coefficient_m;
         if !(kappa > 0.0 && kappa.is_finite()) {
             return Err(ConfigError::invalid(
