@@ -533,7 +533,7 @@ pub fn bench(args: &BenchArgs) -> Result<()> {
     for (name, proto) in names.iter().zip(&protos) {
         let t = sama_eval::time_actions(name, proto, &setup, args.seed);
         say!(
-            "{name:>10}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
+            "{name:>12}: median {:.4} ms, mean {:.4} ± {:.4} ms, min {:.4}, p99 {:.4}, max {:.4} ms over {} actions",
             t.median_ms, t.mean_ms, t.sd_ms, t.min_ms, t.p99_ms, t.max_ms, t.actions
         );
         rows_out.push(t);
