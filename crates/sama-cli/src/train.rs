@@ -204,7 +204,7 @@ fn default_out(c: &TrainConfig) -> PathBuf {
 /// The flags of the command that started, or last resumed, a run that change what it trains
 /// or evaluates but not its config: kept in `checkpoint/train-flags.json`, so that `--resume`
 /// of a killed run does what the killed command would have done.
-#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, Copy, PartialEq)]
+#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, Copy)]
 struct StopFlags {
     /// `--phase`: the phase to stop after.
     phase: u8,
@@ -212,13 +212,15 @@ struct StopFlags {
     final_eval: usize,
 }
 
-const STOP_FLAGS: &str = "train-flags.json";
-
 impl StopFlags {
     const DEFAULT: StopFlags = StopFlags {
         phase: 2,
         final_eval: 10,
     };
+
+    fn path(run: &RunDir) -> PathBuf {
+        run.root().join("checkpoint").join("train-flags.json")
+    }
 
     /// This command's flags; with `--resume`, those not given are the run's recorded ones. A
     /// run whose Phase-1-only command finished (`summary.json`) goes on into Phase 2, as the
@@ -226,7 +228,7 @@ impl StopFlags {
     fn resolve(args: &TrainArgs, run: Option<&RunDir>) -> Result<Self> {
         let mut base = Self::DEFAULT;
         if let Some(run) = run {
-            let path = run.root().join("checkpoint").join(STOP_FLAGS);
+            let path = Self::path(run);
             if path.exists() {
                 let text = read_text(&path)?;
                 base = serde_json::from_str(&text).map_err(|e| {
@@ -247,9 +249,8 @@ impl StopFlags {
     }
 
     fn write(&self, run: &RunDir) -> Result<()> {
-        let path = run.root().join("checkpoint").join(STOP_FLAGS);
         let text = serde_json::to_string(self)?;
-        crate::output::atomic_write(&path, |w| writeln!(w, "{text}"))
+        crate::output::atomic_write(&Self::path(run), |w| writeln!(w, "{text}"))
     }
 }
 
