@@ -204,7 +204,7 @@ fn default_out(c: &TrainConfig) -> PathBuf {
 /// The flags of the command that started, or last resumed, a run that change what it trains
 /// or evaluates but not its config: kept in `checkpoint/train-flags.json`, so that `--resume`
 /// of a killed run does what the killed command would have done.
-#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, Copy)]
+#[derive(serde::Serialize, serde::Deserialize)]
 struct StopFlags {
     /// `--phase`: the phase to stop after.
     phase: u8,
@@ -307,7 +307,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
             (RunDir::create(&out, &config)?, config, world)
         }
     };
-    let flags = StopFlags::resolve(args, args.resume.as_ref().map(|_| &run))?;
+    let flags = StopFlags::resolve(args, args.resume.is_some().then_some(&run))?;
     if args.resume.is_some() && args.phase.is_none() && flags.phase == 1 {
         say!(
             "{}: started with --phase 1: stopping after Phase 1 (resume with --phase 2 to go on into Phase 2)",

@@ -338,6 +338,14 @@ pub fn num(v: f64) -> String {
     }
 }
 
+/// Checks that a file's `name`, which labels every result and log, is not empty.
+pub(crate) fn check_name(file: &str, name: &str) -> Result<(), ConfigError> {
+    if name.trim().is_empty() {
+        return Err(ConfigError::invalid(file, "name", "must not be empty"));
+    }
+    Ok(())
+}
+
 /// Checks that a value is finite, naming the field otherwise.
 pub(crate) fn check_finite(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {

@@ -22,7 +22,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, num, parse_toml, read_text, ConfigError};
+use crate::error::{check_finite, check_name, num, parse_toml, read_text, ConfigError};
 use crate::params::{EnvParams, ParamRanges, PartialParams, N_PARAMS};
 use crate::process::{InitialParams, ParamProcess};
 use crate::vehicle::Vehicle;
@@ -185,10 +185,7 @@ impl Scenario {
     }
 
     fn validate(&self, file: &str) -> Result<(), ConfigError> {
-        if self.name.trim().is_empty() {
-            // the name labels every result and log
-            return Err(ConfigError::invalid(file, "name", "must not be empty"));
-        }
+        check_name(file, &self.name)?;
         let p = self.base.switch_probability;
         if !(0.0..=1.0).contains(&p) {
             return Err(ConfigError::invalid(

@@ -21,7 +21,7 @@ use std::path::Path;
 use nalgebra::{DMatrix, Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_finite, num, parse_toml, read_text, ConfigError};
+use crate::error::{check_finite, check_name, num, parse_toml, read_text, ConfigError};
 use crate::params::{EnvParams, ParamRanges};
 
 /// The most rotors a vehicle may have (fixed so that thrust vectors live on the stack).
@@ -279,10 +279,7 @@ impl Vehicle {
 
     /// Checks a vehicle config and precomputes the allocation.
     pub fn new(config: VehicleConfig, file: &str) -> Result<Self, ConfigError> {
-        if config.name.trim().is_empty() {
-            // the name labels every result and log
-            return Err(ConfigError::invalid(file, "name", "must not be empty"));
-        }
+        check_name(file, &config.name)?;
         let kappa = config.yaw_moment_coefficient_m;
         if !(kappa > 0.0 && kappa.is_finite()) {
             return Err(ConfigError::invalid(
