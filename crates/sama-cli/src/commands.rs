@@ -36,7 +36,7 @@ pub struct SimulateArgs {
     #[arg(long)]
     run: Option<PathBuf>,
     /// Seed of the environment realization.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     seed: u64,
     /// Write the per-step log here as CSV.
     #[arg(long)]
@@ -492,7 +492,7 @@ pub struct BenchArgs {
     #[arg(long)]
     run: Option<PathBuf>,
     /// Seed of the environment realization.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     seed: u64,
     /// Print JSON on stdout.
     #[arg(long)]
@@ -553,6 +553,17 @@ fn status(end: &EpisodeEnd) -> String {
     match end {
         EpisodeEnd::Completed => "completed".into(),
         EpisodeEnd::Diverged { reason, .. } => format!("diverged:{}", reason.as_str()),
+    }
+}
+
+/// The median of `v` (the mean of the middle two for an even count; NaN for none).
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
     }
 }
 
@@ -672,8 +683,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     for (name, proto) in names.iter().zip(&protos) {
         let start = Instant::now();
         let (row, episodes) = sama_eval::evaluate_episodes(name, proto, &setup, &seeds)?;
+        let ape: Vec<f64> = episodes.iter().map(|e| e.ape_m).collect();
+        let median = median(&ape);
         say!(
-            "{name:>12}: APE {:.4} ± {:.4} m, robustness {:.0} %{}{} over {} ({:.1} s)",
+            "{name:>12}: APE {:.4} ± {:.4} m (median {median:.4}), robustness {:.0} %{}{} over {} ({:.1} s)",
             row.summary.ape_mean_m,
             row.summary.ape_std_m,
             100.0 * row.summary.robustness,
@@ -692,6 +705,9 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
         }
         let mut value = serde_json::to_value(&row)?;
         value["not_robust"] = bad.into();
+        // (serde_json writes a non-finite number as null)
+        value["ape_median_m"] = median.into();
+        value["episode_ape_m"] = ape.into();
         results.push(value);
     }
     if args.json {

@@ -31,8 +31,14 @@ pub struct TrainArgs {
     /// Trajectory to learn: heart, eight, or a CSV file.
     #[arg(long)]
     trajectory: Option<String>,
-    /// Seed of the run.
+    /// Vehicle: hexacopter, quadrotor, or a TOML file (docs/vehicle.md).
     #[arg(long)]
+    vehicle: Option<String>,
+    /// Training environment: train (the paper's), another scenario name, or a TOML file.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Seed of the run.
+    #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
     /// DAgger iterations after the first demonstration.
     #[arg(long)]
@@ -43,13 +49,14 @@ pub struct TrainArgs {
     /// Phase-2 iterations (rollouts and updates of phi; 0 stops after Phase 1, as --phase 1).
     #[arg(long)]
     phase2_iterations: Option<usize>,
-    /// Run directory to create (default runs/<method>-<trajectory>-seed<N>).
+    /// Run directory to create (default runs/<method>-<trajectory>-seed<N>, with the vehicle
+    /// and the scenario before the seed where they are not the hexacopter and `train`).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in this directory from its last finished iteration, as the killed
     /// command would have (its --phase and --final-eval); a finished `--phase 1` run goes on
     /// with Phase 2.
-    #[arg(long, conflicts_with_all = ["config", "method", "trajectory", "seed", "iterations", "demos", "phase2_iterations", "out"])]
+    #[arg(long, conflicts_with_all = ["config", "method", "trajectory", "vehicle", "scenario", "seed", "iterations", "demos", "phase2_iterations", "out"])]
     resume: Option<PathBuf>,
     /// Stop after this phase: 1 (pi and mu) or 2 (and the adaptation module phi) [default: 2;
     /// with --resume, what the killed command asked for].
@@ -142,6 +149,12 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(t) = &args.trajectory {
         c.trajectory = t.clone();
     }
+    if let Some(v) = &args.vehicle {
+        c.vehicle = v.clone();
+    }
+    if let Some(s) = &args.scenario {
+        c.scenario = s.clone();
+    }
     if let Some(s) = args.seed {
         c.seed = s;
     }
@@ -195,10 +208,23 @@ fn absolute_files(c: &mut TrainConfig) {
 }
 
 fn default_out(c: &TrainConfig) -> PathBuf {
-    let traj = Path::new(&c.trajectory)
-        .file_stem()
-        .map_or("trajectory".into(), |s| s.to_string_lossy().to_string());
-    PathBuf::from("runs").join(format!("{}-{traj}-seed{}", c.phase1.method, c.seed))
+    let stem = |name: &str, fallback: &str| {
+        Path::new(name)
+            .file_stem()
+            .map_or(fallback.into(), |s| s.to_string_lossy().to_string())
+    };
+    let mut name = format!("{}-{}", c.phase1.method, stem(&c.trajectory, "trajectory"));
+    // the defaults' names stay as they were; another vehicle or environment is named too
+    for (value, default, fallback) in [
+        (&c.vehicle, "hexacopter", "vehicle"),
+        (&c.scenario, "train", "scenario"),
+    ] {
+        let s = stem(value, fallback);
+        if s != default {
+            name = format!("{name}-{s}");
+        }
+    }
+    PathBuf::from("runs").join(format!("{name}-seed{}", c.seed))
 }
 
 /// The flags of the command that started, or last resumed, a run that change what it trains
@@ -342,9 +368,10 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         format!(" ({})", ours.join("; "))
     };
     say!(
-        "Phase 1: {}{ours} on {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
+        "Phase 1: {}{ours} on {} with the {} in `{}`, seed {}: 1 + {} × {} demonstrations → {}",
         p1.method,
         trajectory.name(),
+        world.vehicle.name(),
         scenario.name,
         config.seed,
         p1.iterations,

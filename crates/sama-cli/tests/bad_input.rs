@@ -88,13 +88,13 @@ fn implausible_magnitudes_in_a_vehicle_file() {
         &[
             "vehicle.toml",
             "params.train.mass",
-            "must be in [1e-3, 1e4] kg, got 1e-300",
+            "must be in [0.001, 10000] kg, got 1e-300",
         ],
     );
     let path = vehicle_with("long_arm", ("arm = [0.10, 0.23]", "arm = [0.10, 230.0]"));
     expect_error(
         &["simulate", "--vehicle", &path],
-        &["params.test.arm", "must be in [1e-3, 1e2] m, got 2.3e2"],
+        &["params.test.arm", "must be in [0.001, 100] m, got 230"],
     );
 }
 
@@ -221,6 +221,12 @@ fn unknown_or_repeated_csv_columns() {
         &["simulate", "--trajectory", path.to_str().unwrap()],
         &["long.csv", "field `t`", "to 3600 s", "got 1e300"],
     );
+    // an ordinary number as an ordinary number
+    std::fs::write(&path, "t,px,py,pz\n0,0,0,1\n4000,1,0,1\n").unwrap();
+    expect_error(
+        &["simulate", "--trajectory", path.to_str().unwrap()],
+        &["long.csv", "got 4000 s"],
+    );
 }
 
 #[test]
@@ -256,6 +262,19 @@ fn episode_counts_and_controller_lists_out_of_range() {
         &["bench", "--controllers", ""],
         &["--controllers", "names no controller"],
     );
+}
+
+#[test]
+fn a_negative_seed_is_an_invalid_value_not_an_unknown_flag() {
+    for cmd in ["simulate", "bench", "train"] {
+        let out = sama(&[cmd, "--seed", "-1"]);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {err}");
+        assert!(
+            err.contains("invalid value '-1' for '--seed"),
+            "{cmd}: {err}"
+        );
+    }
 }
 
 #[test]
@@ -470,7 +489,7 @@ fn a_scaled_entry_must_still_be_a_vehicle() {
             "heavy.toml",
             "regions[0].scale_nominal.mass",
             "vehicle `hexacopter`",
-            "must be in [1e-3, 1e4] kg, got 1.3e10",
+            "must be in [0.001, 10000] kg, got 1.3e10",
         ],
     );
 }

@@ -278,6 +278,7 @@ fn eval_names_the_episodes_that_were_not_robust() {
         let table = String::from_utf8_lossy(&out.stderr).to_string();
         let listed = ev["results"][0]["not_robust"].as_array().unwrap().clone();
         let mut expected = Vec::new();
+        let mut apes = Vec::new();
         for seed in 0..episodes {
             let s = json(&sama(&[
                 "simulate",
@@ -289,11 +290,19 @@ fn eval_names_the_episodes_that_were_not_robust() {
                 &seed.to_string(),
                 "--json",
             ]));
+            apes.push(s["ape_m"].as_f64().unwrap());
             if s["status"] != "completed" || s["violations"] != 0 {
                 expected.push(serde_json::json!({"seed": seed, "status": s["status"],
                     "ape_m": s["ape_m"], "violations": s["violations"]}));
             }
         }
+        // every episode's APE in seed order, and their median (the mean of the middle two)
+        assert_eq!(ev["results"][0]["episode_ape_m"], serde_json::json!(apes));
+        apes.sort_by(f64::total_cmp);
+        let mid = episodes / 2;
+        let median = 0.5 * (apes[mid - 1] + apes[mid]);
+        assert_eq!(ev["results"][0]["ape_median_m"].as_f64(), Some(median));
+        assert!(table.contains(&format!("(median {median:.4})")), "{table}");
         assert!(!expected.is_empty(), "{scenario}: every episode robust");
         assert_eq!(listed, expected, "{scenario}");
         let robust = ev["results"][0]["robustness"].as_f64().unwrap();

@@ -764,3 +764,55 @@ fn train_writes_a_run_that_flies_and_resumes_after_a_kill() {
         ],
     );
 }
+
+/// `--vehicle` and `--scenario` override the config, name the default run directory, are
+/// recorded in its `config.toml`, and the run flies that vehicle.
+#[test]
+fn train_takes_the_vehicle_and_the_environment_as_flags() {
+    let root = scratch("train_vehicle_flag");
+    let config = root.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sama"))
+        .args(["train", "--config"])
+        .arg(&config)
+        .args([
+            "--vehicle",
+            "quadrotor",
+            "--scenario",
+            "nominal",
+            "--phase",
+            "1",
+            "--final-eval",
+            "1",
+        ])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("with the quadrotor in `nominal`"), "{err}");
+    let run = root.join("runs/sama-25-heart-quadrotor-nominal-seed3");
+    let stored: toml::Value =
+        toml::from_str(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(stored["vehicle"].as_str(), Some("quadrotor"));
+    assert_eq!(stored["scenario"].as_str(), Some("nominal"));
+    let flown = json(&sama(&[
+        "simulate",
+        "--controller",
+        "sama-true-z",
+        "--run",
+        run.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(flown["vehicle"], "quadrotor");
+    assert!(flown["ape_m"].as_f64().unwrap().is_finite());
+    // --resume takes them from the run, not from flags
+    let again = sama(&[
+        "train",
+        "--resume",
+        run.to_str().unwrap(),
+        "--vehicle",
+        "hexacopter",
+    ]);
+    assert_eq!(again.status.code(), Some(2));
+}

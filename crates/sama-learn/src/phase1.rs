@@ -256,10 +256,16 @@ impl Phase1Config {
 
     /// Checks the rules of every field; `file` names the config in the error.
     pub fn validate(&self, file: &str) -> Result<(), sama_sim::ConfigError> {
+        if self.iterations > 0 {
+            // no DAgger iteration, no demonstration of one: any count is moot then
+            check_positive(
+                file,
+                &[("phase1.demos_per_iteration", self.demos_per_iteration)],
+            )?;
+        }
         check_positive(
             file,
             &[
-                ("phase1.demos_per_iteration", self.demos_per_iteration),
                 ("phase1.epochs_first", self.epochs_first),
                 ("phase1.batch_size", self.batch_size),
                 ("phase1.eval_episodes", self.eval_episodes),

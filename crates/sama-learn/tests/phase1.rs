@@ -407,3 +407,23 @@ fn the_final_learning_rate_changes_only_the_last_iteration() {
     .to_string();
     assert!(err.contains("phase1.final_learning_rate"), "{err}");
 }
+
+/// The demonstrations per DAgger iteration must be at least one where there is an iteration,
+/// and are moot where there is none (`sama train --iterations 0 --demos 0`).
+#[test]
+fn demos_per_iteration_is_checked_only_where_an_iteration_uses_it() {
+    let none = Phase1Config {
+        iterations: 0,
+        demos_per_iteration: 0,
+        ..Phase1Config::default()
+    };
+    none.validate("c.toml").unwrap();
+    let err = Phase1Config {
+        iterations: 1,
+        ..none
+    }
+    .validate("c.toml")
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("phase1.demos_per_iteration"), "{err}");
+}

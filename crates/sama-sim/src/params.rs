@@ -175,7 +175,12 @@ impl EnvParams {
                 return Err(ConfigError::invalid(
                     file,
                     format!("{prefix}{name}"),
-                    format!("must be in [{lo:e}, {hi:e}] {unit}, got {v:e}"),
+                    format!(
+                        "must be in [{}, {}] {unit}, got {}",
+                        num(lo),
+                        num(hi),
+                        num(v)
+                    ),
                 ));
             }
         }

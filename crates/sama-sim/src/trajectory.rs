@@ -406,7 +406,8 @@ impl SampledTrajectory {
                 "t",
                 format!(
                     "the last sample must be at {MIN_DURATION_S} s to {MAX_DURATION_S} s \
-                     (one control step to an hour), got {end:e} s"
+                     (one control step to an hour), got {} s",
+                    num(end)
                 ),
             ));
         }
